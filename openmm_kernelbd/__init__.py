@@ -1,0 +1,29 @@
+"""openmm-kernelbd: meshless kernel-based particle-field Brownian dynamics in OpenMM.
+
+The scheme of Sgouros & Theodorou, J. Phys. Chem. B 128, 6907 (2024): each
+particle's density is a kernel sum over its neighbours, and an equation of
+state turns that density into a free energy. See README.md.
+"""
+
+from .eos import EquationOfState, Helfand, SanchezLacombe
+from .fluid import Fluid
+from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
+from .model import BrownianDynamics, KernelBDModel, initial_positions
+from .reduced import ReducedUnits
+
+__all__ = [
+    "BrownianDynamics",
+    "EquationOfState",
+    "Fluid",
+    "Helfand",
+    "KernelBDModel",
+    "LUCY",
+    "PolynomialKernel",
+    "ReducedUnits",
+    "SanchezLacombe",
+    "cutoff_from_neighbors",
+    "initial_positions",
+    "neighbors_from_cutoff",
+]
+
+__version__ = "0.1.0"
