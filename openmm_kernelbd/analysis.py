@@ -461,9 +461,14 @@ def _positions_and_interval(trajectory_or_positions, timestep_ps):
             if not np.allclose(intervals, timestep_ps, rtol=1e-4, atol=0.0):
                 raise ValueError("trajectory frames are not evenly spaced in time (traj.time)")
         if traj.unitcell_lengths is not None and traj.n_frames > 1:
+            # Wrapped positions never leave [0, L) and jump by about L when a particle
+            # crosses a face; unwrapped ones leave the box. Both signs are needed: a
+            # fast diffuser in a small box jumps far between frames without wrapping.
             jump = np.abs(np.diff(xyz, axis=0)).max()
             half_box = 0.5 * float(np.min(traj.unitcell_lengths))
-            if jump > half_box:
+            lengths = traj.unitcell_lengths[:, None, :]
+            inside = bool(np.all((xyz >= 0.0) & (xyz <= lengths * (1.0 + 1e-6))))
+            if jump > half_box and inside:
                 raise ValueError(
                     f"a particle moved {jump:.3g} nm between frames, more than half the box "
                     f"({half_box:.3g} nm): positions look wrapped into the box. Save unwrapped "

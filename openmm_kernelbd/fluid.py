@@ -61,6 +61,10 @@ class Fluid:
         """Excess pressure P_ex(n) = n^2 df_ex/dn [kJ/mol/nm^3]."""
         return self.eos.excess_pressure(self.mass * n, self.kelvin)
 
+    def inverse_compressibility(self, n):
+        """Total 1/kappa = 1/kappa_ex + n kT [kJ/mol/nm^3] at number density n."""
+        return self.eos.excess_inverse_compressibility(self.mass * n, self.kelvin) + n * self.kT
+
     @property
     def reference_number_density(self) -> float:
         """nr = rho_r/m [nm^-3]."""
@@ -99,10 +103,9 @@ class Fluid:
 
     def compressibility(self, density):
         """Total compressibility kappa at a mass density, Quantity in 1/GPa."""
-        rho = self._rho(density)
-        inverse = float(self.eos.excess_inverse_compressibility(rho, self.kelvin)) + rho / self.mass * self.kT
+        inverse = float(self.inverse_compressibility(self._rho(density) / self.mass))
         if inverse <= 0:
-            raise ValueError(f"the fluid is mechanically unstable at {units.as_mass_density(rho)}")
+            raise ValueError(f"the fluid is mechanically unstable at {density}")
         return units.as_compressibility(1.0 / inverse)
 
     def equilibrium_density(self, pressure):

@@ -1,0 +1,114 @@
+"""The ``kernelbd`` console command.
+
+``kernelbd run`` simulates the paper's Table 1 HDPE melt (NPT, 450 K, 1 atm)
+and reports how the measured density, compressibility and self-diffusion
+compare with the exact EoS and Einstein values. Everything it writes goes to
+one output folder: ``state.csv`` (time series), ``trajectory.dcd`` (unwrapped
+positions), ``summary.txt`` and ``summary.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import openmm
+import openmm.unit as u
+
+from . import units
+from .model import BrownianDynamics, KernelBDModel
+from .reporters import KernelStateReporter
+from .runner import run
+from .scenes import hdpe_melt
+from .stability import SimulationBlowUp, StabilityGuard, critical_timestep
+from .summary import summarize
+
+#: Fraction of the estimated critical step used when --dt is not given; the
+#: paper ran its tables at 0.1 of the critical step.
+SAFE_FRACTION = 0.1
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="kernelbd", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    scene = commands.add_parser(
+        "run",
+        help="simulate the Table 1 HDPE melt and compare with the EoS",
+        description=(
+            "Brownian dynamics of an HDPE melt (Sgouros & Theodorou 2024, Table 1): N particles of "
+            "Nm monomers each, Helfand EoS with reduced monomer compressibility kt_rm "
+            "(kappa_r = kt_rm x 4.8881 GPa^-1), Lucy kernel holding Nc ideal neighbours, NPT at "
+            "1 atm and 450 K. Prints n_sim/n_eos, kappa_sim/kappa_eos and D_sim/D_Einstein."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    scene.add_argument("--nm", type=int, default=32, help="Nm, monomers per particle (sets mass m = Nm mm and friction zeta = Nm zeta_m)")
+    scene.add_argument("--nc", type=float, default=128, help="Nc, ideal neighbours inside the kernel range (4 pi/3) rc^3 nr")
+    scene.add_argument("--kappa", type=float, default=1.0, help="kt_rm, reduced per-monomer compressibility kappa_r (rho_r/mm) kB T (eq 34)")
+    scene.add_argument("--particles", "-n", type=int, default=2000, help="N, number of particles")
+    scene.add_argument("--steps", type=int, default=10000, help="number of time steps")
+    scene.add_argument("--dt", type=float, default=None, help=f"time step in ps (default: {SAFE_FRACTION} x the linear-stability estimate of dt_crit)")
+    scene.add_argument("--pressure", type=float, default=1.0, help="pressure in atm")
+    scene.add_argument("--nvt", action="store_true", help="constant volume at the EoS density instead of NPT")
+    scene.add_argument("--report", type=int, default=50, help="steps between rows of state.csv")
+    scene.add_argument("--frames", type=int, default=100, help="steps between trajectory frames")
+    scene.add_argument("--platform", default="CPU", help="OpenMM platform: Reference, CPU, OpenCL, CUDA")
+    scene.add_argument("--seed", type=int, default=1, help="random seed of the integrator and barostat")
+    scene.add_argument("--out", type=Path, default=Path("kernelbd-output"), help="output folder")
+    scene.add_argument("--quick", action="store_true", help="a seconds-long smoke run (500 particles, 600 steps)")
+    scene.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.quick:
+        args.particles, args.steps, args.report, args.frames = 500, 600, 20, 20
+    try:
+        return run_scene(args)
+    except (ValueError, TypeError, SimulationBlowUp) as error:
+        print(f"kernelbd: error: {error}", file=sys.stderr)
+        return 2
+
+
+def run_scene(args) -> int:
+    scene = hdpe_melt(args.nm, args.kappa)
+    fluid = scene.fluid
+    model = KernelBDModel(fluid, n_neighbors=args.nc)
+    pressure = None if args.nvt else args.pressure * u.atmosphere
+    p_internal = units.pressure(args.pressure * u.atmosphere)
+    probe = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction, pressure=pressure)
+    dt_crit = critical_timestep(model, probe).value_in_unit(u.picosecond)
+    dt = args.dt if args.dt is not None else SAFE_FRACTION * dt_crit
+    dynamics = BrownianDynamics(timestep=dt * u.picosecond, friction=scene.friction, pressure=pressure)
+
+    box = model.box_length_for(args.particles, args.pressure * u.atmosphere)
+    simulation = model.create_simulation(args.particles, dynamics, box_length=box, seed=args.seed, platform=args.platform)
+    args.out.mkdir(parents=True, exist_ok=True)
+    state_csv, dcd = args.out / "state.csv", args.out / "trajectory.dcd"
+    reporter = KernelStateReporter(state_csv, args.report, model)
+    simulation.reporters.append(reporter)
+    simulation.reporters.append(openmm.app.DCDReporter(str(dcd), args.frames, enforcePeriodicBox=False))
+
+    print(
+        f"HDPE melt: N = {args.particles}, Nm = {args.nm}, Nc = {model.n_neighbors:.4g} (rc = {model.rc:.4g} nm), "
+        f"kt_r = {fluid.reduced_compressibility:.4g}, {'NVT' if args.nvt else f'NPT at {args.pressure} atm'}, "
+        f"dt = {dt:.4g} ps ({dt / dt_crit:.3g} of the estimated dt_crit = {dt_crit:.4g} ps), "
+        f"{args.steps} steps on {simulation.context.getPlatform().getName()}"
+    )
+    run(simulation, args.steps, StabilityGuard(model, dynamics), progress=not args.no_progress)
+    reporter.close()
+    del simulation  # flushes and closes the DCD file
+
+    n_eos = fluid.equilibrium_number_density(p_internal) if not args.nvt else args.particles / box.value_in_unit(u.nanometer) ** 3
+    summary = summarize(model, dynamics, args.particles, n_eos, state_csv, dcd, args.frames, args.out / "summary.png", npt=not args.nvt)
+    text = "\n".join(summary.lines())
+    (args.out / "summary.txt").write_text(text + "\n")
+    print(text)
+    print(f"wrote {state_csv}, {dcd}, {args.out / 'summary.png'}, {args.out / 'summary.txt'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""An OpenMM reporter for the quantities of this model, written to CSV.
+
+Columns: step, time [ps], box volume [nm^3], mass density [kg/m^3], potential
+energy per particle [kJ/mol], and the mean and largest kernel density
+[nm^-3] (recomputed with ``density.kernel_densities``, the force cannot
+expose its own). One line is flushed per report, so a crashed run keeps its
+series.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm.unit as u
+
+from . import units
+from .density import kernel_densities
+
+COLUMNS = (
+    "step",
+    "time_ps",
+    "volume_nm3",
+    "density_kg_m3",
+    "energy_per_particle_kj_mol",
+    "mean_kernel_density_nm3",
+    "max_kernel_density_nm3",
+)
+
+
+class KernelStateReporter:
+    """Report the state of a kernel-density simulation every ``report_interval`` steps.
+
+    Parameters
+    ----------
+    file : str or path
+        CSV file, overwritten.
+    report_interval : int
+    model : KernelBDModel
+        Gives the kernel, its range and Cw for the density columns, and the mass.
+    """
+
+    def __init__(self, file, report_interval: int, model):
+        if not (isinstance(report_interval, int) and report_interval > 0):
+            raise ValueError(f"report_interval must be a positive int, got {report_interval!r}")
+        self._interval = report_interval
+        self._model = model
+        self._out = open(file, "w")
+        self._out.write(",".join(COLUMNS) + "\n")
+
+    def describeNextReport(self, simulation):
+        steps = self._interval - simulation.currentStep % self._interval
+        return {"steps": steps, "periodic": False, "include": ["positions", "energy"]}
+
+    def report(self, simulation, state):
+        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+        volume = float(np.prod(box))
+        n_particles = len(positions)
+        density = units.as_mass_density(n_particles * self._model.fluid.mass / volume).value_in_unit(u.kilogram / u.meter**3)
+        energy = state.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) / n_particles
+        n = kernel_densities(positions, box, self._model.kernel, self._model.rc, self._model.cw)
+        row = (simulation.currentStep, state.getTime().value_in_unit(u.picosecond), volume, density, energy, n.mean(), n.max())
+        self._out.write(",".join(repr(float(v)) if i else str(v) for i, v in enumerate(row)) + "\n")
+        self._out.flush()
+
+    def close(self):
+        self._out.close()
+
+    def __del__(self):
+        if not self._out.closed:
+            self._out.close()

@@ -1,0 +1,124 @@
+"""Stability of the explicit Euler scheme: a time-step estimate and a run-time guard.
+
+Too large a time step does not crash the scheme: particles clump, the mean
+kernel density and the energy per particle rise many times, and the per-step
+displacement outgrows the Brownian one (BENCHMARKS.md). ``StabilityGuard``
+looks for exactly that every few hundred steps and raises ``SimulationBlowUp``
+naming the step, the time step and the estimated largest stable step.
+
+The estimate is the linear-stability bound derived in MODEL.md section 5 (not
+the paper's lost fit): the stiffest density mode of wave number k has
+per-particle stiffness ``K = k^2 w^(k)^2 / (kappa_ex n)``, so Euler is stable for
+``dt < 2 zeta kappa_ex(n) n rc^2 / max_q q^2 w^(q)^2`` (q = k rc), which for
+Lucy's kernel is ``0.468 zeta~ kt_r rc~^2`` in reduced units. It is a
+hypothesis to test against measured blow-ups, and the guard does not rely on it.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import openmm.unit as u
+
+from . import units
+from .density import kernel_densities
+from .kernels import PolynomialKernel
+
+
+class SimulationBlowUp(RuntimeError):
+    """The simulation left the regime where the scheme is valid."""
+
+
+@lru_cache(maxsize=None)
+def kernel_stiffness(kernel: PolynomialKernel) -> float:
+    """``max_q q^2 w^(q)^2`` with w^ the 3D Fourier transform, q = k rc (4.2755 for Lucy)."""
+    x, weights = np.polynomial.legendre.leggauss(200)
+    x, weights = 0.5 * (x + 1.0), 0.5 * weights
+    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
+    q = np.linspace(1e-6, 30.0, 30001)
+    transform = (np.sinc(np.outer(q, x) / math.pi) * radial) @ weights
+    return float(np.max(q**2 * transform**2))
+
+
+def critical_timestep(model, dynamics, number_density: float | None = None):
+    """Linear-stability estimate of the largest stable Euler step, Quantity in ps.
+
+    ``number_density`` [nm^-3] is the state point; by default the EoS density
+    at the dynamics' pressure (the reference density in NVT).
+    """
+    fluid = model.fluid
+    if number_density is None:
+        if dynamics.pressure is None:
+            number_density = fluid.reference_number_density
+        else:
+            number_density = fluid.equilibrium_number_density(units.pressure(dynamics.pressure))
+    inverse_kappa = float(fluid.eos.excess_inverse_compressibility(fluid.mass * number_density, fluid.kelvin))
+    if inverse_kappa <= 0:
+        raise ValueError("the EoS has no positive excess stiffness at this state: no stability bound")
+    bound = 2.0 * dynamics.zeta * number_density * model.rc**2 / (inverse_kappa * kernel_stiffness(model.kernel))
+    return bound * u.picosecond
+
+
+class StabilityGuard:
+    """Checks a running simulation for the signs of an Euler blow-up.
+
+    Parameters
+    ----------
+    model, dynamics : KernelBDModel, BrownianDynamics
+    interval : int
+        Steps between checks (each costs two state reads and a density pass).
+    density_limit : float
+        Largest allowed mean kernel density over its homogeneous value
+        ``Cw (N/V + w(0))``; a healthy fluid stays within a few percent, a
+        clumped one reaches 1.3-1.6.
+    energy_rise : float
+        Largest allowed rise of the energy per particle over its first
+        reading, in kT. Equilibrium fluctuations are a fraction of kT.
+    displacement_limit : float
+        Largest allowed mean-squared one-step displacement over the Brownian
+        ``6 kT dt/zeta``; drift at a stable step adds little to 1.
+    """
+
+    def __init__(self, model, dynamics, *, interval: int = 250, density_limit: float = 1.2, energy_rise: float = 10.0, displacement_limit: float = 4.0):
+        if not (isinstance(interval, int) and interval >= 2):
+            raise ValueError(f"the guard interval must be an int >= 2, got {interval!r}")
+        self.model, self.dynamics = model, dynamics
+        self.interval = interval
+        self.density_limit, self.energy_rise, self.displacement_limit = density_limit, energy_rise, displacement_limit
+        self._first_energy = None
+
+    def _fail(self, step: int, cause: str):
+        estimate = critical_timestep(self.model, self.dynamics).value_in_unit(u.picosecond)
+        raise SimulationBlowUp(
+            f"blow-up detected at step {step}: {cause}. Time step {self.dynamics.dt:.4g} ps; the "
+            f"linear-stability estimate of the largest stable step is {estimate:.4g} ps "
+            f"(MODEL.md section 5). Use a smaller time step or a longer kernel."
+        )
+
+    def check(self, step: int, before, after) -> None:
+        """Check the states one step apart (``before`` with positions, ``after``
+        with positions and energy), both read with enforcePeriodicBox=False."""
+        x0 = before.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        x1 = after.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        n_particles = len(x1)
+        energy = after.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) / n_particles
+        if not (math.isfinite(energy) and np.all(np.isfinite(x1))):
+            self._fail(step, "the energy or the positions became NaN")
+        kT = self.model.fluid.kT
+        brownian = 6.0 * kT * self.dynamics.dt / self.dynamics.zeta
+        # A barostat move between the two reads rescales positions; compare in box-scaled coordinates.
+        box0 = np.diag(before.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+        box1 = np.diag(after.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+        msd = float(np.mean(np.sum((x1 - x0 * box1 / box0) ** 2, axis=1)))
+        if msd > self.displacement_limit * brownian:
+            self._fail(step, f"the mean-squared step displacement is {msd / brownian:.3g}x the Brownian 6 kT dt/zeta")
+        if self._first_energy is None:
+            self._first_energy = energy
+        elif energy - self._first_energy > self.energy_rise * kT:
+            self._fail(step, f"the energy per particle rose by {(energy - self._first_energy) / kT:.3g} kT")
+        n = kernel_densities(x1, box1, self.model.kernel, self.model.rc, self.model.cw)
+        homogeneous = self.model.cw * (n_particles / np.prod(box1) + self.model.kernel.self_value(self.model.rc))
+        if np.mean(n) > self.density_limit * homogeneous:
+            self._fail(step, f"particles clumped: the mean kernel density is {np.mean(n) / homogeneous:.3g}x its homogeneous value")

@@ -1,0 +1,75 @@
+"""The default scene (``kernelbd run``) in its quick mode, and the state reporter."""
+
+import numpy as np
+import openmm.unit as u
+import pytest
+
+from openmm_kernelbd import BrownianDynamics, KernelBDModel
+from openmm_kernelbd.cli import main
+from openmm_kernelbd.reporters import COLUMNS, KernelStateReporter
+from openmm_kernelbd.scenes import hdpe_melt
+from openmm_kernelbd.summary import read_state
+from reference import KG_M3, densities
+
+
+def test_quick_default_scene_writes_its_outputs(tmp_path, capsys):
+    assert main(["run", "--quick", "--no-progress", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    for name in ("state.csv", "trajectory.dcd", "summary.png", "summary.txt"):
+        assert (tmp_path / name).stat().st_size > 0
+    for ratio in ("n_sim/n_eos", "kappa_sim/kappa_eos", "D_sim/D_Einstein"):
+        assert ratio in printed
+    state = read_state(tmp_path / "state.csv")
+    assert list(state) == list(COLUMNS)
+    assert state["step"][-1] == 600
+    # The density column is N m / V: recompute it from the volume column.
+    mass = 32 * 14.02658  # dalton, Nm = 32
+    assert np.allclose(state["density_kg_m3"], 500 * mass / state["volume_nm3"] / KG_M3, rtol=1e-12)
+    # NPT: the barostat moved the box.
+    assert np.ptp(state["volume_nm3"]) > 0
+    # Measured ratios are printed as "value ± error"; the density settles near the EoS.
+    density_line = next(line for line in printed.splitlines() if line.startswith("n_sim/n_eos"))
+    value = float(density_line.split("=")[1].split("±")[0])
+    assert 0.9 < value < 1.1
+
+
+def test_help_explains_the_knobs_in_the_papers_terms(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = capsys.readouterr().out
+    for term in ("Nm", "Nc", "kt_rm", "dt_crit", "Table 1"):
+        assert term in text
+
+
+def test_bad_input_exits_with_a_message(tmp_path, capsys):
+    # Nc = 5000 with 500 particles: the kernel reaches beyond half the box.
+    assert main(["run", "--quick", "--nc", "5000", "--no-progress", "--out", str(tmp_path)]) == 2
+    assert "below half the box" in capsys.readouterr().err
+    assert main(["run", "--quick", "--kappa", "-1", "--no-progress", "--out", str(tmp_path)]) == 2
+    assert "compressibility must be positive" in capsys.readouterr().err
+
+
+def test_blow_up_exits_with_a_message(tmp_path, capsys):
+    assert main(["run", "--quick", "--nvt", "--nc", "64", "--dt", "2000", "--no-progress", "--out", str(tmp_path)]) == 2
+    assert "blow-up" in capsys.readouterr().err
+
+
+def test_reporter_densities_match_the_numpy_twin(tmp_path):
+    scene = hdpe_melt(32, 1.0)
+    model = KernelBDModel(scene.fluid, n_neighbors=64, cw=0.98)
+    dynamics = BrownianDynamics(timestep=20 * u.picosecond, friction=scene.friction)
+    simulation = model.create_simulation(400, dynamics, platform="Reference", positions="random")
+    reporter = KernelStateReporter(tmp_path / "s.csv", 5, model)
+    simulation.reporters.append(reporter)
+    simulation.step(10)
+    reporter.close()
+    state = simulation.context.getState(getPositions=True, getEnergy=True)
+    positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+    box = state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer)[0][0]
+    n = densities(positions, box, model.rc, 0.98)
+    row = read_state(tmp_path / "s.csv")
+    assert row["step"].tolist() == [5, 10]
+    assert row["mean_kernel_density_nm3"][-1] == pytest.approx(n.mean(), rel=1e-12)
+    assert row["max_kernel_density_nm3"][-1] == pytest.approx(n.max(), rel=1e-12)
+    energy = state.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) / 400
+    assert row["energy_per_particle_kj_mol"][-1] == pytest.approx(energy, rel=1e-12)
