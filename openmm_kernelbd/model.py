@@ -212,8 +212,12 @@ class KernelBDModel:
             box_length = self.box_length_for(n_particles, dynamics.pressure)
         system = self.create_system(n_particles, box_length)
         box = units.length(box_length)
+        if not (isinstance(seed, (int, np.integer)) and seed > 0):
+            raise ValueError(f"seed must be a positive int (OpenMM takes 0 to mean 'a new random seed'), got {seed!r}")
         if dynamics.pressure is not None:
-            barostat = openmm.MonteCarloBarostat(dynamics.pressure, self.fluid.temperature, dynamics.barostat_interval)
+            # MonteCarloBarostat converts only bar-like units, not kJ/mol/nm^3.
+            bar = units.as_pressure(units.pressure(dynamics.pressure))
+            barostat = openmm.MonteCarloBarostat(bar, self.fluid.temperature, dynamics.barostat_interval)
             barostat.setRandomNumberSeed(seed)
             system.addForce(barostat)
         gamma = dynamics.zeta / self.fluid.mass  # OpenMM's friction is zeta/m
