@@ -13,16 +13,12 @@ import argparse
 import sys
 from pathlib import Path
 
-import openmm
 import openmm.unit as u
 
-from . import units
 from .model import BrownianDynamics, KernelBDModel
-from .reporters import KernelStateReporter
-from .runner import run
 from .scenes import hdpe_melt
-from .stability import SimulationBlowUp, StabilityGuard, critical_timestep
-from .summary import summarize
+from .stability import SimulationBlowUp, critical_timestep
+from .measure import measure_run
 
 #: Fraction of the estimated critical step used when --dt is not given; the
 #: paper ran its tables at 0.1 of the critical step.
@@ -77,36 +73,27 @@ def run_scene(args) -> int:
     fluid = scene.fluid
     model = KernelBDModel(fluid, n_neighbors=args.nc)
     pressure = None if args.nvt else args.pressure * u.atmosphere
-    p_internal = units.pressure(args.pressure * u.atmosphere)
     probe = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction, pressure=pressure)
     dt_crit = critical_timestep(model, probe).value_in_unit(u.picosecond)
     dt = args.dt if args.dt is not None else SAFE_FRACTION * dt_crit
     dynamics = BrownianDynamics(timestep=dt * u.picosecond, friction=scene.friction, pressure=pressure)
 
-    box = model.box_length_for(args.particles, args.pressure * u.atmosphere)
-    simulation = model.create_simulation(args.particles, dynamics, box_length=box, seed=args.seed, platform=args.platform)
-    args.out.mkdir(parents=True, exist_ok=True)
-    state_csv, dcd = args.out / "state.csv", args.out / "trajectory.dcd"
-    reporter = KernelStateReporter(state_csv, args.report, model)
-    simulation.reporters.append(reporter)
-    simulation.reporters.append(openmm.app.DCDReporter(str(dcd), args.frames, enforcePeriodicBox=False))
-
     print(
         f"HDPE melt: N = {args.particles}, Nm = {args.nm}, Nc = {model.n_neighbors:.4g} (rc = {model.rc:.4g} nm), "
         f"kt_r = {fluid.reduced_compressibility:.4g}, {'NVT' if args.nvt else f'NPT at {args.pressure} atm'}, "
         f"dt = {dt:.4g} ps ({dt / dt_crit:.3g} of the estimated dt_crit = {dt_crit:.4g} ps), "
-        f"{args.steps} steps on {simulation.context.getPlatform().getName()}"
+        f"{args.steps} steps on {args.platform}"
     )
-    run(simulation, args.steps, StabilityGuard(model, dynamics), progress=not args.no_progress)
-    reporter.close()
-    del simulation  # flushes and closes the DCD file
-
-    n_eos = fluid.equilibrium_number_density(p_internal) if not args.nvt else args.particles / box.value_in_unit(u.nanometer) ** 3
-    summary = summarize(model, dynamics, args.particles, n_eos, state_csv, dcd, args.frames, args.out / "summary.png", npt=not args.nvt)
-    text = "\n".join(summary.lines())
+    measurement = measure_run(
+        model, dynamics, args.particles, args.steps, args.out,
+        report_interval=args.report, frame_interval=args.frames, seed=args.seed,
+        platform=args.platform, progress=not args.no_progress,
+        box_length=model.box_length_for(args.particles, args.pressure * u.atmosphere),
+    )
+    text = "\n".join(measurement.lines())
     (args.out / "summary.txt").write_text(text + "\n")
     print(text)
-    print(f"wrote {state_csv}, {dcd}, {args.out / 'summary.png'}, {args.out / 'summary.txt'}")
+    print(f"wrote {', '.join(str(args.out / name) for name in ('state.csv', 'trajectory.dcd', 'summary.png', 'summary.txt'))}")
     return 0
 
 
