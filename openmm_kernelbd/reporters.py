@@ -14,6 +14,7 @@ import openmm.unit as u
 
 from . import units
 from .density import kernel_densities
+from .force import CW
 
 COLUMNS = (
     "step",
@@ -35,7 +36,8 @@ class KernelStateReporter:
         CSV file, overwritten.
     report_interval : int
     model : KernelBDModel
-        Gives the kernel, its range and Cw for the density columns, and the mass.
+        Gives the kernel, its range and the mass; Cw is read from the Context,
+        so a calibration that changes it live is reported right.
     """
 
     def __init__(self, file, report_interval: int, model):
@@ -57,7 +59,8 @@ class KernelStateReporter:
         n_particles = len(positions)
         density = units.as_mass_density(n_particles * self._model.fluid.mass / volume).value_in_unit(u.kilogram / u.meter**3)
         energy = state.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) / n_particles
-        n = kernel_densities(positions, box, self._model.kernel, self._model.rc, self._model.cw)
+        cw = simulation.context.getParameter(CW)
+        n = kernel_densities(positions, box, self._model.kernel, self._model.rc, cw)
         row = (simulation.currentStep, state.getTime().value_in_unit(u.picosecond), volume, density, energy, n.mean(), n.max())
         self._out.write(",".join(repr(float(v)) if i else str(v) for i, v in enumerate(row)) + "\n")
         self._out.flush()
