@@ -22,7 +22,10 @@ import numpy as np
 import openmm.unit as u
 from scipy.spatial import cKDTree
 
+from .analysis import block_average, detect_equilibration
 from .density import kernel_densities
+from .runner import run
+from .stability import StabilityGuard
 
 
 def virial_pressure(model, positions, box_lengths) -> np.ndarray:
@@ -64,3 +67,23 @@ def pressure_by_volume_scaling(context, model, relative_step: float = 1e-5) -> f
     context.setPositions(positions)
     de_dv = (energies[0] - energies[1]) / (2.0 * relative_step * volume)
     return len(positions) * model.fluid.kT / volume - de_dv
+
+
+def sample_pressure(simulation, model, dynamics, n_steps: int, *, sample_interval: int = 50):
+    """Run ``n_steps`` (guarded) sampling the virial pressure every ``sample_interval`` steps.
+
+    Returns an ``analysis.Estimate`` of the isotropic pressure [kJ/mol/nm^3]
+    (equilibration cut, block error) and the raw samples.
+    """
+    if not (isinstance(sample_interval, int) and sample_interval >= 2):
+        raise ValueError(f"sample_interval must be an int >= 2, got {sample_interval!r}")
+    guard = StabilityGuard(model, dynamics, interval=sample_interval)
+    samples = []
+    for _ in range(n_steps // sample_interval):
+        run(simulation, sample_interval, guard, progress=False)
+        state = simulation.context.getState(getPositions=True)
+        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+        samples.append(np.trace(virial_pressure(model, positions, box)) / 3.0)
+    samples = np.asarray(samples)
+    return block_average(samples[detect_equilibration(samples):]), samples

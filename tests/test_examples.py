@@ -3,6 +3,8 @@
 import csv
 import importlib.util
 import math
+
+import pytest
 from pathlib import Path
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -23,3 +25,30 @@ def test_hdpe_measurements_quick(tmp_path):
         assert math.isfinite(float(rows[0][key])) and float(rows[0][key + "_err"]) > 0
     assert (tmp_path / "ratios.png").stat().st_size > 0
     assert "| 64 |" in (tmp_path / "results.md").read_text()
+
+
+def test_water_table2_quick(tmp_path):
+    load("water_table2").main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "table2.csv")))
+    assert [r["system"] for r in rows] == ["W1t"]
+    # The Nm-corrected EoS hits the experimental state exactly (eqs 44-46).
+    assert float(rows[0]["rho_eos"]) == pytest.approx(1000.0, abs=0.05)
+    assert 0 < float(rows[0]["cw"]) < 1.2 and float(rows[0]["c_zeta"]) > 0
+    assert (tmp_path / "figure7.png").stat().st_size > 0
+
+
+def test_polymers_table3_quick(tmp_path):
+    load("polymers_table3").main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "table3.csv")))
+    assert [r["polymer"] for r in rows] == ["PDMS"]
+    assert float(rows[0]["rho_eos"]) == pytest.approx(943.8, abs=0.05)  # Table 3
+    assert (tmp_path / "figure9.png").stat().st_size > 0
+
+
+def test_water_pressure_density_quick(tmp_path):
+    load("water_pressure_density").main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "figure8.csv")))
+    assert len(rows) == 4  # two densities, Cw = 1 and the one-shot Cw
+    pressures = [float(r["pressure_bar"]) for r in rows[:2]]
+    assert pressures[1] > pressures[0]  # denser is stiffer
+    assert (tmp_path / "figure8.png").stat().st_size > 0

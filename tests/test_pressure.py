@@ -6,7 +6,7 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.pressure import pressure_by_volume_scaling, virial_pressure
+from openmm_kernelbd.pressure import pressure_by_volume_scaling, sample_pressure, virial_pressure
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 from test_force import build, configuration
@@ -57,10 +57,7 @@ def test_nvt_pressure_of_a_well_resolved_melt_is_the_eos_pressure():
     box = (n_particles / n_eos) ** (1 / 3)
     simulation = model.create_simulation(n_particles, dynamics, box_length=box * u.nanometer)
     simulation.step(300)
-    samples = []
-    for _ in range(12):
-        simulation.step(40)
-        positions = simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(u.nanometer)
-        samples.append(np.trace(virial_pressure(model, positions, [box] * 3)) / 3)
-    offset = (np.mean(samples) - p_target) / scene.fluid.inverse_compressibility(n_eos)
+    pressure, samples = sample_pressure(simulation, model, dynamics, 480, sample_interval=20)
+    assert len(samples) == 24
+    offset = (pressure.value - p_target) / scene.fluid.inverse_compressibility(n_eos)
     assert 0.0 < offset < 0.015
