@@ -25,6 +25,7 @@ import openmm.unit as u
 from . import units
 from .density import kernel_densities
 from .kernels import PolynomialKernel
+from .model import BrownianDynamics
 
 
 class SimulationBlowUp(RuntimeError):
@@ -122,3 +123,43 @@ class StabilityGuard:
         homogeneous = self.model.cw * (n_particles / np.prod(box1) + self.model.kernel.self_value(self.model.rc))
         if np.mean(n) > self.density_limit * homogeneous:
             self._fail(step, f"particles clumped: the mean kernel density is {np.mean(n) / homogeneous:.3g}x its homogeneous value")
+
+
+def blows_up(model, dynamics, n_particles: int, n_steps: int, *, seed: int = 1, platform: str = "CPU", interval: int = 50) -> bool:
+    """Whether an NVT run of ``n_steps`` from a lattice trips the guard."""
+    from .runner import run  # imported here: runner imports this module
+
+    simulation = model.create_simulation(n_particles, dynamics, seed=seed, platform=platform)
+    try:
+        run(simulation, n_steps, StabilityGuard(model, dynamics, interval=interval), progress=False)
+    except SimulationBlowUp:
+        return True
+    return False
+
+
+def measure_critical_timestep(model, friction, n_particles: int, *, n_steps: int = 2000, low: float = 0.5,
+                              high: float = 3.0, iterations: int = 6, seed: int = 1, platform: str = "CPU"):
+    """Bisect the time step at which the guard fires within ``n_steps`` (NVT).
+
+    ``low`` and ``high`` bracket it as multiples of the linear-stability
+    estimate; returns ``(estimate, (stable, unstable))`` as Quantities in ps,
+    the measured critical step lying between the two. A bracket that does not
+    hold (``low`` blows up or ``high`` does not) raises ValueError.
+    """
+    estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction))
+
+    def unstable(fraction):
+        dynamics = BrownianDynamics(timestep=fraction * estimate, friction=friction)
+        return blows_up(model, dynamics, n_particles, n_steps, seed=seed, platform=platform)
+
+    if unstable(low):
+        raise ValueError(f"{low} x the estimate already blows up: lower `low`")
+    if not unstable(high):
+        raise ValueError(f"{high} x the estimate is still stable after {n_steps} steps: raise `high`")
+    for _ in range(iterations):
+        middle = 0.5 * (low + high)
+        if unstable(middle):
+            high = middle
+        else:
+            low = middle
+    return estimate, (low * estimate, high * estimate)

@@ -9,7 +9,13 @@ import pytest
 from openmm_kernelbd import LUCY, BrownianDynamics, Fluid, KernelBDModel, SanchezLacombe
 from openmm_kernelbd.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.stability import SimulationBlowUp, StabilityGuard, critical_timestep, kernel_stiffness
+from openmm_kernelbd.stability import (
+    SimulationBlowUp,
+    StabilityGuard,
+    critical_timestep,
+    kernel_stiffness,
+    measure_critical_timestep,
+)
 
 # The guard is tested on a small fast case: 500 HDPE particles, Nc = 64.
 N_SMALL, NC_SMALL = 500, 64
@@ -82,3 +88,16 @@ def test_guard_rejects_a_tiny_interval():
     dynamics = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
     with pytest.raises(ValueError, match="interval must be an int >= 2"):
         StabilityGuard(model, dynamics, interval=1)
+
+
+def test_measured_blow_up_is_near_the_prediction():
+    # 400 HDPE particles, Nc = 32 (BENCHMARKS.md: blow-up near 150 ps against 119 ps
+    # predicted). The bisection must bracket a critical step within a factor 1.5
+    # of the linear-stability estimate; measured here: 1.12-1.28x.
+    scene = hdpe_melt(32, 1.0)
+    model = KernelBDModel(scene.fluid, n_neighbors=32)
+    estimate, (stable, unstable) = measure_critical_timestep(model, scene.friction, 400, n_steps=1000, iterations=4)
+    assert stable < unstable
+    ratio = (stable / estimate, unstable / estimate)
+    assert 1 / 1.5 < ratio[0] and ratio[1] < 1.5
+    assert unstable - stable <= 2.5 / 2**4 * estimate  # the bracket halves each iteration
