@@ -1,8 +1,9 @@
 """Each example's --quick mode runs and writes what it promises."""
 
 import csv
-import importlib.util
+import importlib
 import math
+import sys
 
 import pytest
 from pathlib import Path
@@ -11,10 +12,11 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def load(name):
-    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    # Imported by name from examples/ on sys.path, so that scan worker
+    # processes (spawned, with the parent's sys.path) can unpickle its functions.
+    if str(EXAMPLES) not in sys.path:
+        sys.path.insert(0, str(EXAMPLES))
+    return importlib.import_module(name)
 
 
 def test_hdpe_measurements_quick(tmp_path):
@@ -52,3 +54,12 @@ def test_water_pressure_density_quick(tmp_path):
     pressures = [float(r["pressure_bar"]) for r in rows[:2]]
     assert pressures[1] > pressures[0]  # denser is stiffer
     assert (tmp_path / "figure8.png").stat().st_size > 0
+
+
+def test_critical_timestep_quick(tmp_path):
+    load("critical_timestep").main(["--quick", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "critical_timestep.csv")))
+    assert len(rows) == 1
+    assert float(rows[0]["stable_ps"]) < float(rows[0]["unstable_ps"])
+    # The scan file lets a stopped run resume: one finished point recorded.
+    assert len((tmp_path / "scan.jsonl").read_text().splitlines()) == 1
