@@ -30,21 +30,17 @@ two consecutive steps. What that buys and what it does not:
   displacements, or from MSD/6t at short t, with this scheme.
 - Both are stable for a harmonic stiffness ``k`` while ``dt k/zeta < 2``.
 
-Using one with the model: ``KernelBDModel.create_simulation`` always builds a
-``BrownianIntegrator``; ``simulation_with_integrator(model, n, dynamics,
-"leimkuhler-matthews")`` builds the same Simulation (System, topology,
-barostat, seed, positions) with the chosen scheme.
+Using one with the model: ``BrownianDynamics(..., integrator="leimkuhler-matthews")``;
+``KernelBDModel.create_simulation`` builds the integrator the dynamics name.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import openmm
-import openmm.app as app
 import openmm.unit as u
 
 from . import units
-from .model import BrownianDynamics, initial_positions
+
 
 #: The names ``make_integrator`` knows.
 INTEGRATORS = ("euler", "leimkuhler-matthews")
@@ -137,46 +133,6 @@ def make_integrator(name: str, temperature, friction_gamma, timestep) -> openmm.
     return _FACTORIES[name](temperature, friction_gamma, timestep)
 
 
-def simulation_with_integrator(
-    model,
-    n_particles: int,
-    dynamics,
-    integrator_name: str,
-    *,
-    box_length=None,
-    seed: int = 1,
-    platform: str = "CPU",
-    platform_properties: dict | None = None,
-    positions: str = "lattice",
-) -> app.Simulation:
-    """``model.create_simulation(...)`` with the integrator called ``integrator_name``.
-
-    The same System, topology, barostat (NPT when ``dynamics.pressure`` is
-    set), seed and starting positions as ``KernelBDModel.create_simulation``,
-    whose keywords these are; with 'euler' the two give the same trajectory.
-    """
-    if not isinstance(dynamics, BrownianDynamics):
-        raise TypeError(f"dynamics must be a BrownianDynamics, got {dynamics!r}")
-    if box_length is None:
-        box_length = model.box_length_for(n_particles, dynamics.pressure)
-    system = model.create_system(n_particles, box_length)
-    if not (isinstance(seed, (int, np.integer)) and seed > 0):
-        raise ValueError(f"seed must be a positive int (OpenMM takes 0 to mean 'a new random seed'), got {seed!r}")
-    if dynamics.pressure is not None:
-        # MonteCarloBarostat converts only bar-like units, not kJ/mol/nm^3.
-        bar = units.as_pressure(units.pressure(dynamics.pressure))
-        barostat = openmm.MonteCarloBarostat(bar, model.fluid.temperature, dynamics.barostat_interval)
-        barostat.setRandomNumberSeed(seed)
-        system.addForce(barostat)
-    gamma = dynamics.zeta / model.fluid.mass  # OpenMM's friction is zeta/m, 1/ps
-    integrator = make_integrator(integrator_name, model.fluid.kelvin, gamma, dynamics.dt)
-    integrator.setRandomNumberSeed(seed)
-    simulation = app.Simulation(
-        model.create_topology(n_particles, box_length),
-        system,
-        integrator,
-        openmm.Platform.getPlatformByName(platform),
-        platform_properties or {},
-    )
-    simulation.context.setPositions(initial_positions(n_particles, units.length(box_length), method=positions, seed=seed))
-    return simulation
+#: Per-dimension variance of one step's noise, in units of kT dt/zeta: what a
+#: healthy single-step displacement looks like (the stability guard's yardstick).
+STEP_NOISE_VARIANCE = {"euler": 2.0, "leimkuhler-matthews": 1.0}

@@ -20,6 +20,7 @@ from . import units
 from .eos import Helfand, _positive
 from .fluid import Fluid
 from .force import kernel_density_force
+from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .reduced import ReducedUnits
 
@@ -38,12 +39,16 @@ class BrownianDynamics:
         NPT through ``MonteCarloBarostat`` when given, NVT when None.
     barostat_interval : int
         Steps between volume moves (every 10-25 steps costs nothing extra).
+    integrator : str
+        "euler" (Euler-Maruyama, the paper's scheme, OpenMM's
+        BrownianIntegrator) or "leimkuhler-matthews"; see ``integrators``.
     """
 
     timestep: object
     friction: object
     pressure: object = None
     barostat_interval: int = 25
+    integrator: str = "euler"
     dt: float = field(init=False, repr=False)  # ps
     zeta: float = field(init=False, repr=False)  # dalton/ps
 
@@ -54,6 +59,8 @@ class BrownianDynamics:
             units.pressure(self.pressure, "pressure")
         if not (isinstance(self.barostat_interval, int) and self.barostat_interval > 0):
             raise ValueError(f"barostat_interval must be a positive int, got {self.barostat_interval!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(map(repr, INTEGRATORS))}")
 
 
 class KernelBDModel:
@@ -200,7 +207,7 @@ class KernelBDModel:
         platform_properties: dict | None = None,
         positions: str = "lattice",
     ) -> app.Simulation:
-        """A ready Simulation: BrownianIntegrator, a barostat for NPT, positions set.
+        """A ready Simulation: the dynamics' integrator, a barostat for NPT, positions set.
 
         ``box_length`` defaults to the EoS density at the dynamics' pressure
         (the reference density in NVT). ``positions`` is 'lattice' (a simple
@@ -221,7 +228,7 @@ class KernelBDModel:
             barostat.setRandomNumberSeed(seed)
             system.addForce(barostat)
         gamma = dynamics.zeta / self.fluid.mass  # OpenMM's friction is zeta/m
-        integrator = openmm.BrownianIntegrator(self.fluid.kelvin, gamma, dynamics.dt)
+        integrator = make_integrator(dynamics.integrator, self.fluid.kelvin, gamma, dynamics.dt)
         integrator.setRandomNumberSeed(seed)
         simulation = app.Simulation(
             self.create_topology(n_particles, box_length),

@@ -24,6 +24,7 @@ import openmm.unit as u
 
 from . import units
 from .density import kernel_densities
+from .integrators import STEP_NOISE_VARIANCE
 from .kernels import PolynomialKernel
 from .model import BrownianDynamics
 
@@ -78,8 +79,9 @@ class StabilityGuard:
         Largest allowed rise of the energy per particle over its first
         reading, in kT. Equilibrium fluctuations are a fraction of kT.
     displacement_limit : float
-        Largest allowed mean-squared one-step displacement over the Brownian
-        ``6 kT dt/zeta``; drift at a stable step adds little to 1.
+        Largest allowed mean-squared one-step displacement over that of the
+        noise alone (``6 kT dt/zeta`` for Euler, half that for
+        Leimkuhler-Matthews); drift at a stable step adds little to 1.
     """
 
     def __init__(self, model, dynamics, *, interval: int = 250, density_limit: float = 1.2, energy_rise: float = 10.0, displacement_limit: float = 4.0):
@@ -108,13 +110,13 @@ class StabilityGuard:
         if not (math.isfinite(energy) and np.all(np.isfinite(x1))):
             self._fail(step, "the energy or the positions became NaN")
         kT = self.model.fluid.kT
-        brownian = 6.0 * kT * self.dynamics.dt / self.dynamics.zeta
+        brownian = 3.0 * STEP_NOISE_VARIANCE[self.dynamics.integrator] * kT * self.dynamics.dt / self.dynamics.zeta
         # A barostat move between the two reads rescales positions; compare in box-scaled coordinates.
         box0 = np.diag(before.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
         box1 = np.diag(after.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
         msd = float(np.mean(np.sum((x1 - x0 * box1 / box0) ** 2, axis=1)))
         if msd > self.displacement_limit * brownian:
-            self._fail(step, f"the mean-squared step displacement is {msd / brownian:.3g}x the Brownian 6 kT dt/zeta")
+            self._fail(step, f"the mean-squared step displacement is {msd / brownian:.3g}x that of the noise alone")
         if self._first_energy is None:
             self._first_energy = energy
         elif energy - self._first_energy > self.energy_rise * kT:

@@ -1,5 +1,5 @@
 """Tests of openmm_kernelbd.integrators: free diffusion and a harmonic well's variance
-against closed forms for both schemes, the factory, and the Simulation helper.
+against closed forms for both schemes, the factory, and create_simulation with each scheme.
 
 Every expected number is computed here from openmm.unit constants and the algebra in
 the docstrings, never read back from the package. Tolerances are statistical: each
@@ -26,6 +26,7 @@ s' (R_0 + 2 R_1 + ... + 2 R_{n-1} + R_n), s'^2 = D dt/2, variance
 and the MSD slope is Einstein's 2 D per dimension.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -39,7 +40,6 @@ from openmm_kernelbd.integrators import (
     euler_maruyama_integrator,
     leimkuhler_matthews_integrator,
     make_integrator,
-    simulation_with_integrator,
 )
 
 TEMPERATURE = 300.0  # K
@@ -241,31 +241,12 @@ def _small_model(pressure):
     return KernelBDModel.from_reduced(compressibility=1.0, n_neighbors=16, timestep_over_friction=0.01, pressure=pressure)
 
 
-@pytest.mark.parametrize("pressure", [None, 1.0])
-def test_euler_helper_simulation_is_create_simulation(pressure):
-    model, dynamics = _small_model(pressure)
-
-    def after_30_steps(make):
-        # Built and run one after the other: the Reference platform's random generator
-        # is shared by its Contexts, so interleaved runs would draw different numbers.
-        simulation = make(model, 100, dynamics, seed=3, platform="Reference", positions="random")
-        simulation.step(30)  # more than one barostat interval (25)
-        state = simulation.context.getState(getPositions=True, enforcePeriodicBox=False)
-        return simulation, state.getPositions(asNumpy=True), state.getPeriodicBoxVectors(asNumpy=True)
-
-    ours, x_ours, box_ours = after_30_steps(lambda *args, **kw: simulation_with_integrator(*args[:3], "euler", **kw))
-    theirs, x_theirs, box_theirs = after_30_steps(KernelBDModel.create_simulation)
-    assert openmm.XmlSerializer.serialize(ours.system) == openmm.XmlSerializer.serialize(theirs.system)
-    assert ours.topology.getNumAtoms() == theirs.topology.getNumAtoms() == 100
-    assert np.array_equal(x_ours, x_theirs)
-    assert np.array_equal(box_ours, box_theirs)
-    if pressure is not None:
-        assert not np.array_equal(box_ours, model.box_length_for(100, dynamics.pressure).value_in_unit(u.nanometer) * np.eye(3))
-
-
-def test_leimkuhler_matthews_helper_simulation_runs_npt():
+def test_create_simulation_builds_the_named_integrator():
     model, dynamics = _small_model(1.0)
-    simulation = simulation_with_integrator(model, 100, dynamics, "leimkuhler-matthews", seed=3, platform="Reference")
+    euler = model.create_simulation(100, dynamics, seed=3, platform="Reference")
+    assert isinstance(euler.integrator, openmm.BrownianIntegrator)
+    lm_dynamics = dataclasses.replace(dynamics, integrator="leimkuhler-matthews")
+    simulation = model.create_simulation(100, lm_dynamics, seed=3, platform="Reference")
     assert isinstance(simulation.integrator, openmm.CustomIntegrator)
     assert simulation.integrator.getGlobalVariableByName("gamma") == pytest.approx(dynamics.zeta / model.fluid.mass, rel=1e-12)
     (barostat,) = [f for f in simulation.system.getForces() if isinstance(f, openmm.MonteCarloBarostat)]
@@ -276,6 +257,4 @@ def test_leimkuhler_matthews_helper_simulation_runs_npt():
     assert np.all(np.isfinite(state.getPositions(asNumpy=True).value_in_unit(u.nanometer)))
     assert state.getPeriodicBoxVolume() != box0  # the barostat moved
     with pytest.raises(ValueError, match="unknown integrator"):
-        simulation_with_integrator(model, 100, dynamics, "lm")
-    with pytest.raises(ValueError, match="seed must be a positive int"):
-        simulation_with_integrator(model, 100, dynamics, "euler", seed=0)
+        dataclasses.replace(dynamics, integrator="lm")
