@@ -168,18 +168,35 @@ class KernelBDModel:
             n = self.fluid.equilibrium_number_density(units.pressure(pressure, "pressure"))
         return (n_particles / n) ** (1.0 / 3.0) * u.nanometer
 
-    def create_system(self, n_particles: int, box_length) -> openmm.System:
-        """A new System of ``n_particles`` in a cubic periodic box of edge ``box_length``."""
+    def create_system(self, n_particles: int, box_length, *, backend: str = "customgb", threads: int | None = None) -> openmm.System:
+        """A new System of ``n_particles`` in a cubic periodic box of edge ``box_length``.
+
+        ``backend`` picks the implementation of the force, both built from
+        the same kernel and EoS: 'customgb', the CustomGBForce of ``force.py``
+        (every platform), or 'numba', the compiled CPU kernels of
+        ``fast_force.py`` in an ``openmm.PythonForce``, on ``threads`` numba
+        threads (None: numba's default).
+        """
         _check_count(n_particles)
         box = _positive(units.length(box_length, "box_length"), "the box length")
         self._check_box(box)
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(map(repr, BACKENDS))}")
+        if threads is not None and backend != "numba":
+            raise ValueError("threads is the numba backend's thread count; the CustomGBForce uses the platform's 'Threads' property")
         system = openmm.System()
         system.setDefaultPeriodicBoxVectors(openmm.Vec3(box, 0, 0), openmm.Vec3(0, box, 0), openmm.Vec3(0, 0, box))
-        force = kernel_density_force(self.fluid, self.kernel, self.rc, self.cw)
         for _ in range(n_particles):
             system.addParticle(self.fluid.mass)
-            force.addParticle([])
-        system.addForce(force)
+        if backend == "numba":
+            from .fast_force import kernel_density_python_force  # imports numba only when used
+
+            system.addForce(kernel_density_python_force(self.fluid, self.kernel, self.rc, self.cw, threads))
+        else:
+            force = kernel_density_force(self.fluid, self.kernel, self.rc, self.cw)
+            for _ in range(n_particles):
+                force.addParticle([])
+            system.addForce(force)
         return system
 
     def create_topology(self, n_particles: int, box_length) -> app.Topology:
@@ -206,18 +223,28 @@ class KernelBDModel:
         platform: str = "CPU",
         platform_properties: dict | None = None,
         positions: str = "lattice",
+        backend: str = "auto",
     ) -> app.Simulation:
         """A ready Simulation: the dynamics' integrator, a barostat for NPT, positions set.
 
         ``box_length`` defaults to the EoS density at the dynamics' pressure
         (the reference density in NVT). ``positions`` is 'lattice' (a simple
         cubic lattice, no close pairs) or 'random' (uniform, seeded).
+        ``backend`` is 'customgb' or 'numba' (see ``create_system``), or
+        'auto': numba on the CPU platform when numba can be imported, the
+        CustomGBForce otherwise. With numba on the CPU platform, its
+        'Threads' property, when given, is also the numba thread count.
         """
         if not isinstance(dynamics, BrownianDynamics):
             raise TypeError(f"dynamics must be a BrownianDynamics, got {dynamics!r}")
+        if backend == "auto":
+            backend = "numba" if platform == "CPU" and _numba_available() else "customgb"
+        threads = None
+        if backend == "numba" and platform == "CPU" and "Threads" in (platform_properties or {}):
+            threads = int(platform_properties["Threads"])
         if box_length is None:
             box_length = self.box_length_for(n_particles, dynamics.pressure)
-        system = self.create_system(n_particles, box_length)
+        system = self.create_system(n_particles, box_length, backend=backend, threads=threads)
         box = units.length(box_length)
         if not (isinstance(seed, (int, np.integer)) and seed > 0):
             raise ValueError(f"seed must be a positive int (OpenMM takes 0 to mean 'a new random seed'), got {seed!r}")
@@ -239,6 +266,18 @@ class KernelBDModel:
         )
         simulation.context.setPositions(initial_positions(n_particles, box, method=positions, seed=seed))
         return simulation
+
+
+#: Implementations of the force that ``create_system`` builds (``backend=``).
+BACKENDS = ("customgb", "numba")
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _check_count(n_particles) -> None:

@@ -1,0 +1,613 @@
+"""The kernel-density EoS force on the CPU: numba kernels inside an ``openmm.PythonForce``.
+
+The same model as the CustomGBForce of ``force.py``, computed by two compiled
+passes over a cell list instead of OpenMM's expression interpreter::
+
+    nsum_k = sum_{j != k} w(r_jk)                  [pass 1, numba]
+    n_k    = Cw * (nsum_k + w(0))                  [numpy]
+    E      = sum_k f_ex(n_k)                       [numpy, the Fluid's own f_ex]
+    F_i    = -Cw sum_j (f'_i + f'_j) w'(r_ij) (r_i - r_j)/r_ij
+                                                   [pass 2, numba]
+
+with ``f'_k = df_ex/dn = P_ex(n_k)/n_k^2`` computed in numpy from the Fluid's
+``p_ex`` between the passes. The kernel polynomial and its normalisation come
+from the ``PolynomialKernel``, the free energy and pressure from the
+``EquationOfState``: no EoS code is repeated here, so every EoS works.
+
+Pass 1 sorts the particles by cell (cells of edge at least ``rc/2``), visits
+each unordered pair of neighbouring cells once (a half stencil) and caches,
+for every pair closer than rc, the partner's index and ``(w'(r)/r) (r_i - r_j)``;
+pass 2 reads that cache instead of searching again. The cell list is rebuilt
+on every call: Brownian steps move particles too far for a Verlet skin to pay.
+Work is split into a fixed number of chunks of cells (numba ``prange``), each
+writing its own accumulation buffer, and the buffers are summed in a fixed
+order: the result does not depend on the thread count. Double precision
+throughout. Unlike the CustomGBForce, two particles at the same position get
+finite forces (``w'(r)/r`` is a polynomial for Lucy's kernel).
+
+Units: nm, kJ/mol, kJ/mol/nm, as OpenMM. The box is read from the State on
+every call, so a MonteCarloBarostat may change it; it must be orthorhombic
+with every edge above 2 rc.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numba
+import numpy as np
+import openmm
+import openmm.unit as u
+
+from .fluid import Fluid
+from .force import CW
+from .kernels import PolynomialKernel
+
+# GNU OpenMP, numba's default threading layer on Linux, kills any process
+# forked after it ran (multiprocessing's default start method, used by
+# scan.run_scan). Unless the user chose a layer, ask for a fork-safe one: TBB
+# (a dependency on Linux x86_64; thread-safe too, and measured as fast as
+# OpenMP here) or, where TBB is missing, numba's workqueue (fork-safe, but it
+# gave no speed-up from a second thread on the 2-core test machine).
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "forksafe"
+
+#: Cells per kernel range along each axis: cells of edge >= rc/2 and a
+#: stencil of 5^3 cells test 15.6 rc^3 of volume per particle, against 27 rc^3
+#: for cells of edge rc (profiled: the faster of 1, 2 and 3 at Nc = 64-256).
+CELLS_PER_CUTOFF = 2
+
+#: The pair cache is sized for this many times the ideal pair count
+#: N Nc/2 of the current box; it grows (and pass 1 reruns) if a denser
+#: configuration needs more.
+_PAIR_CAPACITY_FACTOR = 1.3
+
+
+def _jit(parallel: bool = False, inline: str = "never"):
+    """``numba.njit`` with an on-disk cache where one can be written, without it where not."""
+
+    def decorate(function):
+        try:
+            return numba.njit(cache=True, parallel=parallel, inline=inline)(function)
+        except RuntimeError:  # numba finds no writable cache directory
+            return numba.njit(parallel=parallel, inline=inline)(function)
+
+    return decorate
+
+
+# -- compiled kernels --------------------------------------------------------------
+
+
+@_jit()
+def _sort_into_cells(positions, box, n_cells):
+    """Wrap positions into the box and counting-sort them by cell.
+
+    Returns the sorted wrapped coordinates (x, y, z arrays), ``order`` (sorted
+    slot -> particle index) and ``cell_start`` (ncells + 1 offsets).
+    """
+    n = positions.shape[0]
+    nx, ny, nz = n_cells[0], n_cells[1], n_cells[2]
+    wrapped = np.empty((n, 3))
+    cell = np.empty(n, dtype=np.int64)
+    counts = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for i in range(n):
+        k = 0
+        for d in (2, 1, 0):
+            length = box[d]
+            x = positions[i, d] - length * math.floor(positions[i, d] / length)
+            if x >= length:  # x/length rounded up to 1
+                x = 0.0
+            wrapped[i, d] = x
+            k = k * n_cells[d] + min(int(x * n_cells[d] / length), n_cells[d] - 1)
+        cell[i] = k
+        counts[k + 1] += 1
+    for k in range(nx * ny * nz):
+        counts[k + 1] += counts[k]
+    cell_start = counts.copy()
+    order = np.empty(n, dtype=np.int64)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    zs = np.empty(n)
+    for i in range(n):
+        slot = counts[cell[i]]
+        counts[cell[i]] += 1
+        order[slot] = i
+        xs[slot] = wrapped[i, 0]
+        ys[slot] = wrapped[i, 1]
+        zs[slot] = wrapped[i, 2]
+    return xs, ys, zs, order, cell_start
+
+
+@_jit()
+def _cell_runs(n_cells, axis_cell, axis_image, offsets, ordered):
+    """Each cell's half stencil as runs of consecutive cells at one periodic image.
+
+    The runs of cell a are ``runs[run_start[a]:run_start[a + 1]]``, each row
+    (first cell, last cell, image x, image y, image z) with the images in box
+    lengths (-1, 0 or 1): stencil offsets that land on consecutive cells at
+    the same image are merged, so one run is one block of consecutive sorted
+    particles. It depends on the grid only, not on the box size.
+    """
+    nx, ny, nz = n_cells[0], n_cells[1], n_cells[2]
+    n_offsets = offsets.shape[0]
+    runs = np.empty((nx * ny * nz * n_offsets, 5), dtype=np.int64)
+    run_start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    count = 0
+    for a in range(nx * ny * nz):
+        ax = a % nx
+        ay = (a // nx) % ny
+        az = a // (nx * ny)
+        open_run = False
+        for o in range(n_offsets):
+            kx, ky, kz = offsets[o, 0], offsets[o, 1], offsets[o, 2]
+            b = (axis_cell[2, az, kz] * ny + axis_cell[1, ay, ky]) * nx + axis_cell[0, ax, kx]
+            if ordered[o] and b < a:
+                continue  # a self-inverse offset: this pair of cells is visited from b
+            sx, sy, sz = axis_image[0, ax, kx], axis_image[1, ay, ky], axis_image[2, az, kz]
+            if open_run and b == runs[count - 1, 1] + 1 and (sx, sy, sz) == (runs[count - 1, 2], runs[count - 1, 3], runs[count - 1, 4]):
+                runs[count - 1, 1] = b  # extends the open run
+            else:
+                runs[count, 0], runs[count, 1] = b, b
+                runs[count, 2], runs[count, 3], runs[count, 4] = sx, sy, sz
+                count += 1
+                open_run = True
+        run_start[a + 1] = count
+    return run_start, runs[:count].copy()
+
+
+@_jit(inline="always")
+def _gather(gx, gy, gz, gj, xs, ys, zs, start, sx, sy, sz):
+    for t in range(xs.shape[0]):
+        gx[t] = xs[t] + sx
+        gy[t] = ys[t] + sy
+        gz[t] = zs[t] + sz
+        gj[t] = start + t
+
+
+@_jit()
+def _horner(coefficients, r):
+    """sum_k coefficients[k] r^k, the tuple's length fixed at compile time."""
+    value = coefficients[-1]
+    for k in range(len(coefficients) - 2, -1, -1):
+        value = value * r + coefficients[k]
+    return value
+
+
+@_jit()
+def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_rounding, chunk_cells, cutoff2, w_coefficients, g_coefficients, g_inverse, nsum, pair_first, pair_last, pair_j, pair_v, pair_count):
+    """Pass 1 for the cells of chunk c: kernel sums ``nsum[c, k]`` (no self term) and the pair cache.
+
+    The pairs particle i (sorted order) owns are ``pair_j[c, pair_first[i]:pair_last[i]]``,
+    each with ``pair_v = (w'(r)/r) (r_i - r_j)``. ``pair_count[c]`` is the
+    number of pairs the chunk found; beyond the cache's capacity the cache is
+    incomplete and the caller must grow it and rerun.
+
+    For each cell the partners are gathered once into contiguous arrays, own
+    cell first, each neighbour cell at the periodic image that its stencil
+    offset reaches; every particle of the cell then scans that list in one
+    loop the compiler vectorises, and the pairs within the cutoff are
+    compacted without branches. Along an axis with fewer than 2 reach + 1
+    cells (``by_rounding``) a cell can be reached through two images, so there
+    the image is chosen per pair (minimum image) instead.
+    """
+    nx, ny = n_cells[0], n_cells[1]
+    lx, ly, lz = box[0], box[1], box[2]
+    ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / lz
+    round_x, round_y, round_z = by_rounding[0], by_rounding[1], by_rounding[2]
+    any_rounding = round_x or round_y or round_z
+    n = xs.shape[0]
+    capacity = pair_j.shape[1]
+    buffer = nsum[c]
+    buffer[:] = 0.0
+    count = 0
+    gx = np.empty(n)
+    gy = np.empty(n)
+    gz = np.empty(n)
+    gj = np.empty(n, dtype=np.uint32)
+    r2 = np.empty(n)
+    accepted = np.empty(n, dtype=np.uint32)
+    for a in range(chunk_cells[c], chunk_cells[c + 1]):
+        ax = a % nx
+        ay = (a // nx) % ny
+        az = a // (nx * ny)
+        own_start = cell_start[a]
+        own_count = cell_start[a + 1] - own_start
+        # Gather the partners: own cell, then each run of neighbour cells at its image.
+        m = own_count
+        gx[:m] = xs[own_start : own_start + m]
+        gy[:m] = ys[own_start : own_start + m]
+        gz[:m] = zs[own_start : own_start + m]
+        for t in range(m):
+            gj[t] = own_start + t
+        for q in range(run_start[a], run_start[a + 1]):
+            start = cell_start[runs[q, 0]]
+            length = cell_start[runs[q, 1] + 1] - start
+            sx, sy, sz = lx * runs[q, 2], ly * runs[q, 3], lz * runs[q, 4]
+            _gather(gx[m : m + length], gy[m : m + length], gz[m : m + length], gj[m : m + length], xs[start : start + length], ys[start : start + length], zs[start : start + length], start, sx, sy, sz)
+            m += length
+        for p in range(own_count):
+            i = own_start + p
+            xi, yi, zi = xs[i], ys[i], zs[i]
+            # Squared distances to the partners after i in the list.
+            length = m - p - 1
+            px, py, pz = gx[p + 1 : m], gy[p + 1 : m], gz[p + 1 : m]
+            if any_rounding:
+                for t in range(length):
+                    dx = xi - px[t]
+                    dy = yi - py[t]
+                    dz = zi - pz[t]
+                    if round_x:
+                        dx -= lx * math.floor(dx * ix + 0.5)
+                    if round_y:
+                        dy -= ly * math.floor(dy * iy + 0.5)
+                    if round_z:
+                        dz -= lz * math.floor(dz * iz + 0.5)
+                    r2[t] = dx * dx + dy * dy + dz * dz
+            else:
+                for t in range(length):
+                    dx = xi - px[t]
+                    dy = yi - py[t]
+                    dz = zi - pz[t]
+                    r2[t] = dx * dx + dy * dy + dz * dz
+            k = 0
+            for t in range(length):
+                accepted[k] = t
+                k += r2[t] < cutoff2
+            # Pairs within the cutoff: w, w'/r, the sums and the cache.
+            ni = 0.0
+            pair_first[i] = count
+            store = count + k <= capacity
+            partners = gj[p + 1 : m]
+            for q in range(k):
+                t = accepted[q]
+                dx = xi - px[t]
+                dy = yi - py[t]
+                dz = zi - pz[t]
+                if any_rounding:
+                    if round_x:
+                        dx -= lx * math.floor(dx * ix + 0.5)
+                    if round_y:
+                        dy -= ly * math.floor(dy * iy + 0.5)
+                    if round_z:
+                        dz -= lz * math.floor(dz * iz + 0.5)
+                r = math.sqrt(r2[t])
+                w = _horner(w_coefficients, r)
+                g = _horner(g_coefficients, r)
+                if g_inverse != 0.0 and r > 0.0:
+                    g += g_inverse / r
+                j = partners[t]
+                ni += w
+                buffer[j] += w
+                if store:
+                    pair_j[c, count + q] = j
+                    pair_v[c, count + q, 0] = g * dx
+                    pair_v[c, count + q, 1] = g * dy
+                    pair_v[c, count + q, 2] = g * dz
+            count += k
+            buffer[i] += ni
+            pair_last[i] = count
+    pair_count[c] = count
+
+
+@_jit(parallel=True)
+def _density_pass(xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_rounding, chunk_cells, cutoff2, w_coefficients, g_coefficients, g_inverse, nsum, pair_first, pair_last, pair_j, pair_v, pair_count):
+    """Pass 1 over every chunk, in parallel (see ``_density_chunk``)."""
+    for c in numba.prange(chunk_cells.shape[0] - 1):
+        _density_chunk(
+            c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_rounding,
+            chunk_cells, cutoff2, w_coefficients, g_coefficients, g_inverse,
+            nsum, pair_first, pair_last, pair_j, pair_v, pair_count,
+        )  # fmt: skip
+
+
+@_jit()
+def _sum_chunks(buffers):
+    """``buffers.sum(axis=0)``, chunk by chunk in a fixed order.
+
+    Serial: it is cheap, and each parallel region costs a thread wake-up,
+    which on a loaded machine can take a scheduler time slice.
+    """
+    total = buffers[0].copy()
+    for c in range(1, buffers.shape[0]):
+        total += buffers[c]
+    return total
+
+
+@_jit(parallel=True)
+def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces):
+    """Pass 2: ``forces[c, k, :]`` per chunk from the pair cache and ``fprime = Cw df/dn``."""
+    for c in numba.prange(chunk_first.shape[0] - 1):
+        buffer = forces[c]
+        buffer[:, :] = 0.0
+        for i in range(chunk_first[c], chunk_first[c + 1]):
+            fpi = fprime[i]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for p in range(pair_first[i], pair_last[i]):
+                j = pair_j[c, p]
+                s = -(fpi + fprime[j])
+                dx = s * pair_v[c, p, 0]
+                dy = s * pair_v[c, p, 1]
+                dz = s * pair_v[c, p, 2]
+                fx += dx
+                fy += dy
+                fz += dz
+                buffer[j, 0] -= dx
+                buffer[j, 1] -= dy
+                buffer[j, 2] -= dz
+            buffer[i, 0] += fx
+            buffer[i, 1] += fy
+            buffer[i, 2] += fz
+
+
+@_jit()
+def _unsort_forces(forces, order):
+    """Sum the chunks' force buffers (fixed order, serial like ``_sum_chunks``), in particle order."""
+    out = np.empty((forces.shape[1], 3))
+    for k in range(forces.shape[1]):
+        for d in range(3):
+            s = 0.0
+            for c in range(forces.shape[0]):
+                s += forces[c, k, d]
+            out[order[k], d] = s
+    return out
+
+
+# -- geometry set-up in numpy ------------------------------------------------------
+
+
+def _half_stencil(n_cells: tuple[int, int, int], reach: int):
+    """The cell offsets to visit from each cell so that every pair of neighbouring cells is met once.
+
+    Per axis the offsets -reach..reach, each taken once modulo the cell
+    count (a small grid has fewer distinct neighbours). Of each offset and its
+    opposite the lexicographically larger in (z, y, x) is kept; an offset that
+    is its own opposite modulo the grid (a component of n/2) is kept with
+    ``ordered`` True, meaning "only towards the higher cell index".
+
+    Returns per-axis tables ``axis_cell[d, a, k]`` (the cell reached from cell
+    a by the axis's k-th offset) and ``axis_image[d, a, k]`` (-1, 0 or 1 box
+    lengths to add to reach it; 0 along an axis where the image is chosen per
+    pair), the offsets as (M, 3) indices k into those tables, ``ordered`` and
+    ``by_rounding`` (per axis: fewer than 2 reach + 1 cells).
+    """
+    by_rounding = np.array([n < 2 * reach + 1 for n in n_cells], dtype=np.bool_)
+    axes = []
+    for n in n_cells:
+        residues = {o % n for o in range(-reach, reach + 1)}
+        axes.append(sorted(r - n if r > n // 2 else r for r in residues))  # canonical, in (-n/2, n/2]
+    width = max(len(axis) for axis in axes)
+    axis_cell = np.zeros((3, max(n_cells), width), dtype=np.int64)
+    axis_image = np.zeros((3, max(n_cells), width), dtype=np.int64)
+    for d, (n, axis) in enumerate(zip(n_cells, axes)):
+        for a in range(n):
+            for k, o in enumerate(axis):
+                axis_cell[d, a, k] = (a + o) % n
+                axis_image[d, a, k] = 0 if by_rounding[d] else (a + o) // n
+
+    def canonical(o):
+        return tuple((v % n) - n if (v % n) > n // 2 else v % n for v, n in zip(o, n_cells))
+
+    offsets, ordered = [], []
+    for kz, oz in enumerate(axes[2]):
+        for ky, oy in enumerate(axes[1]):
+            for kx, ox in enumerate(axes[0]):
+                o = (ox, oy, oz)
+                if o == (0, 0, 0):
+                    continue
+                opposite = canonical((-ox, -oy, -oz))
+                if opposite == o or o[::-1] > opposite[::-1]:
+                    offsets.append((kx, ky, kz))
+                    ordered.append(opposite == o)
+    offsets = np.array(offsets, dtype=np.int64).reshape(-1, 3)
+    return axis_cell, axis_image, offsets, np.array(ordered, dtype=np.bool_), by_rounding
+
+
+def _kernel_coefficients(kernel: PolynomialKernel, cutoff: float):
+    """Coefficients in powers of r of ``w(r)`` and of ``g(r) = w'(r)/r = g_inverse/r + sum g_k r^k``."""
+    a = np.array(
+        [kernel.normalization * c / cutoff ** (3 + k) for k, c in enumerate(kernel.coefficients)], dtype=float
+    )
+    if len(a) < 2:
+        a = np.append(a, 0.0)
+    g_inverse = float(a[1])
+    g = np.array([k * a[k] for k in range(2, len(a))], dtype=float)
+    return tuple(a), (tuple(g) if len(g) else (0.0,)), g_inverse
+
+
+def _box_lengths(state) -> np.ndarray:
+    vectors = state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer)
+    vectors = np.asarray(vectors, dtype=float)
+    if np.any(vectors[~np.eye(3, dtype=bool)] != 0.0):
+        raise ValueError("the numba kernel-density force needs an orthorhombic (rectangular) periodic box")
+    return np.diag(vectors).copy()
+
+
+# -- the computation -----------------------------------------------------------------
+
+
+class KernelDensityComputation:
+    """The PythonForce computation: a State in, (energy [kJ/mol], forces [kJ/mol/nm]) out.
+
+    Parameters
+    ----------
+    fluid : Fluid
+        Its ``f_ex`` gives the energy and ``p_ex/n^2`` the derivative df/dn.
+    kernel : PolynomialKernel
+    cutoff : float [nm]
+        The kernel range rc; every box edge must stay above 2 rc.
+    threads : int or None
+        numba threads for each call, 1 to ``numba.config.NUMBA_NUM_THREADS``;
+        None uses numba's current setting (``numba.get_num_threads()``, all
+        cores unless NUMBA_NUM_THREADS says otherwise). The result is the same
+        to the last bit for every thread count.
+
+    The object keeps work buffers between calls; it is not meant to be called
+    from two threads at once.
+    """
+
+    def __init__(self, fluid: Fluid, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
+        if not isinstance(fluid, Fluid):
+            raise TypeError(f"fluid must be a Fluid, got {fluid!r}")
+        if not isinstance(kernel, PolynomialKernel):
+            raise TypeError(f"kernel must be a PolynomialKernel, got {kernel!r}")
+        if u.is_quantity(cutoff) or not (isinstance(cutoff, (int, float)) and math.isfinite(cutoff) and cutoff > 0):
+            raise ValueError(f"cutoff is the kernel range in nm as a positive float, got {cutoff!r}")
+        if threads is not None:
+            limit = numba.config.NUMBA_NUM_THREADS
+            if isinstance(threads, bool) or not (isinstance(threads, (int, np.integer)) and 1 <= threads <= limit):
+                raise ValueError(
+                    f"threads must be an int from 1 to {limit} (numba's NUMBA_NUM_THREADS) or None, got {threads!r}"
+                )
+            threads = int(threads)
+        self.fluid, self.kernel, self.cutoff, self.threads = fluid, kernel, float(cutoff), threads
+        self._w, self._g, self._g_inverse = _kernel_coefficients(kernel, self.cutoff)
+        self._self_value = kernel.self_value(self.cutoff)
+        # Fixed for the process, not by the thread count, so that results do not depend on it.
+        self._n_chunks = numba.config.NUMBA_NUM_THREADS
+        self._grid = None
+        self._stencil = None
+        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
+        self._pair_v = np.empty((self._n_chunks, 0, 3))
+
+    def __getstate__(self):  # OpenMM pickles the computation: keep the settings, not the buffers
+        return {"fluid": self.fluid, "kernel": self.kernel, "cutoff": self.cutoff, "threads": self.threads}
+
+    def __setstate__(self, state):
+        self.__init__(**state)
+
+    def __call__(self, state):
+        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        return self.energy_and_forces(positions, _box_lengths(state), state.getParameters()[CW])
+
+    def energy_and_forces(self, positions, box_lengths, cw: float):
+        """Energy [kJ/mol] and forces, array (N, 3) [kJ/mol/nm], of ``positions`` [nm]
+        (wrapped or not) in the orthorhombic box of edges ``box_lengths`` [nm]."""
+        return self._evaluate(positions, box_lengths, cw, None)
+
+    def profile(self, positions, box_lengths, cw: float = 1.0, repeats: int = 20) -> dict:
+        """Median seconds per call of each phase of ``energy_and_forces``, over ``repeats`` calls.
+
+        Phases: ``cell_list`` (wrap and sort into cells), ``density_pass``
+        (pass 1 and the sum of the chunks), ``eos`` (numpy f_ex and df/dn),
+        ``force_pass`` (pass 2) and ``reduce`` (sum of the chunks' forces,
+        back to particle order); ``total`` is the whole call.
+        """
+        samples = []
+        for _ in range(repeats):
+            marks = []
+            self._evaluate(positions, box_lengths, cw, marks)
+            samples.append(marks)
+        names = [name for name, _ in samples[0][1:]]
+        result = {}
+        for k, name in enumerate(names, start=1):
+            result[name] = float(np.median([m[k][1] - m[k - 1][1] for m in samples]))
+        result["total"] = float(np.median([m[-1][1] - m[0][1] for m in samples]))
+        return result
+
+    # -- the phases ---------------------------------------------------------------------
+    def _cells(self, box: np.ndarray) -> np.ndarray:
+        """The cell grid for this box; the stencil is rebuilt only when the grid changes."""
+        if np.any(self.cutoff >= 0.5 * box):
+            raise ValueError(
+                f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
+                "use more particles or a smaller n_neighbors"
+            )
+        grid = tuple(int(length * CELLS_PER_CUTOFF / self.cutoff) for length in box)
+        if grid != self._grid:
+            axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
+            run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
+            self._grid, self._stencil = grid, (run_start, runs, by_rounding)
+        return np.array(grid, dtype=np.int64)
+
+    def _density_pass(self, sorted_positions, cell_start, box, n_cells):
+        """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds."""
+        n = len(sorted_positions[0])
+        chunks = self._n_chunks
+        # Chunks of whole cells holding about equal numbers of particles.
+        chunk_cells = np.searchsorted(cell_start, np.linspace(0, n, chunks + 1)[1:-1])
+        chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
+        ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
+        wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
+        if self._pair_j.shape[1] < wanted:
+            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
+            self._pair_v = np.empty((chunks, wanted, 3))
+        nsum = np.empty((chunks, n))
+        pair_first = np.empty(n, dtype=np.int64)
+        pair_last = np.empty(n, dtype=np.int64)
+        pair_count = np.zeros(chunks, dtype=np.int64)
+        while True:
+            _density_pass(
+                *sorted_positions, box, n_cells, cell_start, *self._stencil,
+                chunk_cells, self.cutoff**2, self._w, self._g, self._g_inverse,
+                nsum, pair_first, pair_last, self._pair_j, self._pair_v, pair_count,
+            )  # fmt: skip
+            needed = int(pair_count.max())
+            if needed <= self._pair_j.shape[1]:
+                break
+            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
+            self._pair_v = np.empty((chunks, int(1.2 * needed), 3))
+        return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last
+
+    def _evaluate(self, positions, box_lengths, cw, marks):
+        mark = (lambda name: marks.append((name, time.perf_counter()))) if marks is not None else (lambda name: None)
+        mark("start")
+        positions = np.ascontiguousarray(positions, dtype=float)
+        box = np.asarray(box_lengths, dtype=float).reshape(3)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise ValueError(f"positions must be an (N, 3) array, got shape {positions.shape}")
+        if not np.isfinite(positions).all():
+            # A blown-up run (the cell sort must not see NaN): NaN, like the CustomGBForce.
+            return math.nan, np.full(positions.shape, math.nan)
+        n_cells = self._cells(box)
+        previous = numba.get_num_threads()
+        if self.threads is not None:
+            numba.set_num_threads(self.threads)
+        try:
+            xs, ys, zs, order, cell_start = _sort_into_cells(positions, box, n_cells)
+            mark("cell_list")
+            nsum, chunk_first, pair_first, pair_last = self._density_pass((xs, ys, zs), cell_start, box, n_cells)
+            mark("density_pass")
+            n = cw * (nsum + self._self_value)
+            try:
+                energy = float(np.sum(self.fluid.f_ex(n)))
+                fprime = cw * self.fluid.p_ex(n) / n**2  # Cw df/dn, df/dn = P_ex/n^2
+            except ValueError:
+                # A density outside the EoS's range (Sanchez-Lacombe at rho*):
+                # NaN, as the CustomGBForce's expression gives, so that both
+                # backends fail alike (OpenMM stops on NaN coordinates and
+                # runner.run reports a SimulationBlowUp).
+                return math.nan, np.full(positions.shape, math.nan)
+            mark("eos")
+            forces = np.empty((self._n_chunks, len(n), 3))
+            _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces)
+            mark("force_pass")
+            forces = _unsort_forces(forces, order)
+            mark("reduce")
+        finally:
+            numba.set_num_threads(previous)
+        return energy, forces
+
+
+def kernel_density_python_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: float, cw: float = 1.0, threads: int | None = None) -> openmm.PythonForce:
+    """An ``openmm.PythonForce`` computing the CustomGBForce's model with numba.
+
+    Energy ``E = sum_k f_ex(n_k)`` with ``n_k = Cw (sum_{j != k} w(r_jk) + w(0))``
+    [kJ/mol], the same expression as ``force.kernel_density_force``; ``Cw`` is
+    the global parameter named ``force.CW`` (change it with
+    ``context.setParameter``). ``cutoff`` is rc [nm]; ``threads`` as in
+    ``KernelDensityComputation``. The force acts on every particle of the
+    System and is periodic. A box edge at or below 2 rc raises a ValueError,
+    which OpenMM passes on as an ``OpenMMException`` with its message; a
+    density outside the EoS's range (Sanchez-Lacombe beyond rho*) gives NaN,
+    as in the CustomGBForce.
+    """
+    if not (isinstance(cw, (int, float)) and math.isfinite(cw) and cw > 0):
+        raise ValueError(f"cw must be a positive number, got {cw!r}")
+    force = openmm.PythonForce(KernelDensityComputation(fluid, kernel, cutoff, threads), {CW: float(cw)})
+    force.setName("KernelDensityEoS")
+    force.setUsesPeriodicBoundaryConditions(True)
+    return force
