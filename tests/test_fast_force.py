@@ -29,18 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def numba_energy_forces(model, positions, box, platform="Reference", cw=None, threads=None):
-    """Like test_force.openmm_energy_forces, with the numba backend; box is an edge or three."""
-    box = np.broadcast_to(np.asarray(box, dtype=float), (3,))
-    system = model.create_system(len(positions), float(box.max()) * u.nanometer, backend="numba", threads=threads)
-    context = openmm.Context(system, openmm.VerletIntegrator(1.0), openmm.Platform.getPlatformByName(platform))
-    context.setPeriodicBoxVectors(*(openmm.Vec3(*row) for row in np.diag(box)))
-    context.setPositions(positions)
-    if cw is not None:
-        context.setParameter("Cw", cw)
-    state = context.getState(getEnergy=True, getForces=True)
-    energy = state.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole)
-    forces = state.getForces(asNumpy=True).value_in_unit(u.kilojoule_per_mole / u.nanometer)
-    return energy, np.asarray(forces), context
+    """test_force.openmm_energy_forces with the numba backend."""
+    return openmm_energy_forces(model, positions, box, platform, cw, backend="numba", threads=threads)
 
 
 def computation(model, threads=None):

@@ -58,9 +58,12 @@ def configuration(model, n_particles, density_factor, seed, jitter=None):
     return positions, box
 
 
-def openmm_energy_forces(model, positions, box, platform="Reference", cw=None):
-    system = model.create_system(len(positions), box * u.nanometer)
+def openmm_energy_forces(model, positions, box, platform="Reference", cw=None, backend="customgb", threads=None):
+    """Energy [kJ/mol], forces [kJ/mol/nm] and the Context; box [nm] is an edge or three."""
+    box = np.broadcast_to(np.asarray(box, dtype=float), (3,))
+    system = model.create_system(len(positions), float(box.max()) * u.nanometer, backend=backend, threads=threads)
     context = openmm.Context(system, openmm.VerletIntegrator(1.0), openmm.Platform.getPlatformByName(platform))
+    context.setPeriodicBoxVectors(*(openmm.Vec3(*row) for row in np.diag(box)))
     context.setPositions(positions)
     if cw is not None:
         context.setParameter("Cw", cw)
