@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import platform as host
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -31,6 +30,7 @@ import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import KernelBDModel  # noqa: E402
 from openmm_kernelbd.kernels import cutoff_from_neighbors  # noqa: E402
+from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scan import run_scan  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import measure_critical_timestep  # noqa: E402
@@ -93,7 +93,7 @@ def main(argv=None) -> None:
     fit = np.polyfit(np.log(nc), np.log(ratio), 1) if len(set(nc)) > 1 else (0.0, math.log(ratio.mean()))
     lines = ["# Critical time step: linear-stability estimate against measured blow-up", "",
              f"Command: `python examples/critical_timestep.py {argv_text}`  ",
-             f"Machine: {host.machine()}, platform {args.platform}. NVT from a lattice, HDPE melt (Table 1 parameters), "
+             f"Machine: {describe_machine()}; platform {args.platform}. NVT from a lattice, HDPE melt (Table 1 parameters), "
              f"blow-up = the stability guard fires within {args.steps} steps; bisection with {args.iterations} halvings "
              f"of [{args.low}, {args.high}] x estimate.", "",
              "| Nm | kt_rm | kt_r | Nc | estimate [ps] | measured [ps] (stable-unstable) | measured/estimate |",

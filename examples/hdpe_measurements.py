@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import platform as host
 import time
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, units  # noqa: E402
+from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.measure import measure_run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
@@ -90,7 +90,7 @@ def write_outputs(rows, args, out: Path) -> None:
         "# HDPE melt (Table 1): measured over exact",
         "",
         f"Command: `python examples/hdpe_measurements.py {' '.join(args.argv)}`  ",
-        f"Machine: {host.machine()}, {host.processor() or 'unknown CPU'}, platform {args.platform}; "
+        f"Machine: {describe_machine()}; platform {args.platform}; "
         f"N = {args.particles}, {args.steps} steps per run, Nm = 32, kt_rm = 1, 450 K, "
         f"P1 = {args.p1} atm, P2 = {args.p2} atm. Errors are one standard error.",
         "",

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import platform as host
 import sys
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units  # noqa: E402
+from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.measure import measure_run  # noqa: E402
 from openmm_kernelbd.pressure import sample_pressure  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
@@ -95,7 +95,7 @@ def main(argv=None) -> None:
     figure, axes = plt.subplots(1, len(args.systems), figsize=(5.5 * len(args.systems), 4), constrained_layout=True, squeeze=False)
     lines = ["# Water, Figure 8: NVT pressure against density", "",
              f"Command: `python examples/water_pressure_density.py {argv_text}`  ",
-             f"Machine: {host.machine()}, platform CPU. N = {args.particles}, Nc = {args.nc:g}, {args.steps} steps per "
+             f"Machine: {describe_machine()}; platform CPU. N = {args.particles}, Nc = {args.nc:g}, {args.steps} steps per "
              "density; virial pressure, one standard error.", "",
              "| system | Cw | density [kg/m^3] | P_sim [bar] | P_eos [bar] |", "|---|---|---|---|---|"]
     for axis, name in zip(axes[0], args.systems):

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import platform as host
 import sys
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, Fluid, Helfand, KernelBDModel, units  # noqa: E402
 from openmm_kernelbd.calibration import calibrate  # noqa: E402
+from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 
 KG_M3 = unit.kilogram / unit.meter**3
@@ -89,7 +89,7 @@ def write_outputs(rows, args) -> None:
         "# Water, Table 2 / Figure 7: calibrated Cw and C_zeta against the paper",
         "",
         f"Command: `python examples/water_table2.py {' '.join(args.argv)}`  ",
-        f"Machine: {host.machine()}, platform CPU. N = {args.particles} (the paper: 3000), Nc = {args.nc:g}, "
+        f"Machine: {describe_machine()}; platform CPU. N = {args.particles} (the paper: 3000), Nc = {args.nc:g}, "
         f"dt = {args.dt_fraction} dt_crit (linear-stability estimate), {args.steps} steps per calibration run; "
         "errors are one standard error.",
         "",
