@@ -1,0 +1,423 @@
+"""The square-gradient (SG) term of the free energy, an opt-in ``openmm.PythonForce``.
+
+MODEL.md section 3 (eq 3), discretised on the particles::
+
+    n_k    = Cw (w(0) + sum_{j != k} w(r_jk))                  density, self term included
+    g_k    = Cw sum_{j != k} w'(r_jk) (r_k - r_j)/r_jk          grad n_k (the self term has none)
+    A_SG   = sum_k V_k (kappa_SG/2) |g_k|^2,   V_k = 1/n_k
+
+with the same kernel, range rc and renormalisation Cw as the EoS force
+(``force.py``). The forces follow by the chain rule. Write ``d = r_i - r_j``,
+``u(d) = w'(r) d/r`` and its Jacobian, the kernel Hessian
+``H(d) = w'' dhat dhat + (w'/r)(I - dhat dhat)``; with the per-particle
+derivatives ``c_k = dA/dg_k = kappa g_k/n_k`` (a vector) and
+``s_k = dA/dn_k = -(kappa/2) |g_k|^2/n_k^2``, the force on i from j is::
+
+    F_ij = -Cw H(d) (c_i - c_j) - Cw (s_i + s_j) (w'(r)/r) d,    F_i = sum_j F_ij
+
+``F_ji = -F_ij`` (so the total force is zero), but ``F_ij`` is not along d:
+the SG term is a sum of pair terms that are not central. Because the energy
+depends on the positions only through the pair vectors d_ij, the virial
+``sum_{i<j} d_ij (x) F_ij`` is still the exact response of the energy to an
+affine deformation of the box (``square_gradient_virial``; the tests check it
+against finite differences of the energy under box scaling).
+
+Computation: one compiled pass over a cell list (``fast_force``'s pass 1,
+reused, caching each pair's displacement d), then a pass for the gradients
+and one for the forces over that cache, all in double precision with numba,
+in fixed-order per-chunk buffers (results do not depend on the thread count).
+
+Why not a CustomGBForce: ``g_k`` is a vector per particle and
+``|g_k|^2 = sum_{j,l} u(d_kj).u(d_kl)`` is a three-body sum. A CustomGBForce
+computed value is a scalar, and only the first computed value may be a pair
+sum (later ones are single-particle functions of it), so it can hold ``n_k``
+but not ``g_k``. A CustomManyParticleForce would need the triplets explicitly
+(Nc^2 per particle), and a CustomCVForce cannot express per-particle vectors.
+
+Platforms: an ``openmm.PythonForce`` works with every platform (Reference,
+CPU, OpenCL and CUDA; the tests compare CPU and OpenCL with Reference, CUDA
+was not available to test), but it always runs on the host in Python/numba,
+in double precision: on GPU platforms positions come to the host and forces
+go back on every step, which costs the transfers and leaves the GPU waiting
+for this force.
+
+Units: ``kappa_sg`` is an ``openmm.unit`` Quantity of [energy * length^5]
+(the paper's J m^5, per molecule, or molar kJ/mol nm^5 as inside the package);
+n is the model's particle number density, so at fixed physics kappa_SG
+scales with Nm^2. Inside: nm, kJ/mol, kJ/mol/nm.
+
+Order of building: the force must be in the System before a Context is made
+from it. ``add_square_gradient(system, model, kappa_sg)`` appends it to a
+System from ``model.create_system(...)``; for a ready ``Simulation`` add it to
+``simulation.system`` and then call
+``simulation.context.reinitialize(preserveState=True)``, which rebuilds the
+Context with the new force and keeps positions, box and parameters.
+
+Global parameter: the force declares ``Cw`` (``force.CW``) like the EoS force.
+OpenMM accepts one global parameter declared by several forces of a System
+(one value, shared by both: ``context.setParameter("Cw", ...)`` changes both)
+as long as their default values agree; ``add_square_gradient`` takes the
+default from the force already in the System.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import openmm
+import openmm.unit as u
+from scipy.spatial import cKDTree
+
+from . import units
+from .fast_force import (
+    CELLS_PER_CUTOFF,
+    _PAIR_CAPACITY_FACTOR,
+    _box_lengths,
+    _cell_runs,
+    _density_pass,
+    _half_stencil,
+    _horner,
+    _jit,
+    _sum_chunks,
+    _unsort_forces,
+    _sort_into_cells,
+)
+from .force import CW
+from .kernels import PolynomialKernel
+
+#: Internal unit of kappa_SG: kJ/mol nm^5 (molar), the SG energy per unit |grad n|^2 and volume.
+KAPPA_UNIT = units.ENERGY * units.LENGTH**5
+
+#: Name of the force in the System.
+FORCE_NAME = "SquareGradient"
+
+
+def kappa_sg_value(kappa_sg, name: str = "kappa_sg") -> float:
+    """kappa_SG in kJ/mol nm^5 from a Quantity [energy length^5] (J m^5 per molecule or molar); >= 0."""
+    value = units._in(kappa_sg, name, KAPPA_UNIT, u.joule * u.meter**5)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be zero or positive and finite, got {kappa_sg!r}")
+    return float(value)
+
+
+def _sg_coefficients(kernel: PolynomialKernel, cutoff: float):
+    """Power-series coefficients in r of ``w'(r)/r`` and of ``w''(r) - w'(r)/r``.
+
+    With ``w = sum_k a_k r^k``: ``w'/r = sum_{k>=2} k a_k r^(k-2)`` and
+    ``w'' - w'/r = sum_{k>=2} k (k-2) a_k r^(k-2)``. A kernel with a linear
+    term (a cusp at r = 0) has no finite density gradient there: refused.
+    """
+    a = [kernel.normalization * c / cutoff ** (3 + k) for k, c in enumerate(kernel.coefficients)]
+    if len(a) > 1 and a[1] != 0.0:
+        raise ValueError(f"the {kernel.name} kernel has a cusp at r = 0 (a linear term): the square gradient needs w'(0) = 0")
+    g = tuple(float(k * a[k]) for k in range(2, len(a))) or (0.0,)
+    t = tuple(float(k * (k - 2) * a[k]) for k in range(2, len(a))) or (0.0,)
+    return g, t
+
+
+# -- compiled passes over the pair cache (pair_v holds d = r_i - r_j) -------------
+
+
+@_jit(parallel=True)
+def _gradient_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coefficients, grads):
+    """``grads[c]`` = chunk c's share of ``sum_j (w'(r)/r) (r_i - r_j)`` per particle (sorted order)."""
+    for c in numba.prange(chunk_first.shape[0] - 1):
+        buffer = grads[c]
+        buffer[:, :] = 0.0
+        for i in range(chunk_first[c], chunk_first[c + 1]):
+            gx = 0.0
+            gy = 0.0
+            gz = 0.0
+            for p in range(pair_first[i], pair_last[i]):
+                j = pair_j[c, p]
+                dx, dy, dz = pair_d[c, p, 0], pair_d[c, p, 1], pair_d[c, p, 2]
+                g = _horner(g_coefficients, math.sqrt(dx * dx + dy * dy + dz * dz))
+                gx += g * dx
+                gy += g * dy
+                gz += g * dz
+                buffer[j, 0] -= g * dx
+                buffer[j, 1] -= g * dy
+                buffer[j, 2] -= g * dz
+            buffer[i, 0] += gx
+            buffer[i, 1] += gy
+            buffer[i, 2] += gz
+
+
+@_jit(parallel=True)
+def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coefficients, t_coefficients, cw, dadg, dadn, forces):
+    """``forces[c]``: chunk c's share of ``F_ij = -Cw H(d)(c_i - c_j) - Cw (s_i + s_j)(w'/r) d``."""
+    for c in numba.prange(chunk_first.shape[0] - 1):
+        buffer = forces[c]
+        buffer[:, :] = 0.0
+        for i in range(chunk_first[c], chunk_first[c + 1]):
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for p in range(pair_first[i], pair_last[i]):
+                j = pair_j[c, p]
+                dx, dy, dz = pair_d[c, p, 0], pair_d[c, p, 1], pair_d[c, p, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                r = math.sqrt(r2)
+                g = _horner(g_coefficients, r)  # w'/r
+                vx = dadg[i, 0] - dadg[j, 0]
+                vy = dadg[i, 1] - dadg[j, 1]
+                vz = dadg[i, 2] - dadg[j, 2]
+                # H v = (w'/r) v + (w'' - w'/r) dhat (dhat . v); the second part vanishes at r = 0.
+                radial = 0.0
+                if r2 > 0.0:
+                    radial = _horner(t_coefficients, r) * (dx * vx + dy * vy + dz * vz) / r2
+                scalar = (dadn[i] + dadn[j]) * g + radial
+                px = -cw * (g * vx + scalar * dx)
+                py = -cw * (g * vy + scalar * dy)
+                pz = -cw * (g * vz + scalar * dz)
+                fx += px
+                fy += py
+                fz += pz
+                buffer[j, 0] -= px
+                buffer[j, 1] -= py
+                buffer[j, 2] -= pz
+            buffer[i, 0] += fx
+            buffer[i, 1] += fy
+            buffer[i, 2] += fz
+
+
+# -- the computation -----------------------------------------------------------------
+
+
+class SquareGradientComputation:
+    """The PythonForce computation of A_SG: a State in, (energy [kJ/mol], forces [kJ/mol/nm]) out.
+
+    Parameters
+    ----------
+    kernel : PolynomialKernel
+        Must be smooth at r = 0 (no linear term), as Lucy's kernel is.
+    cutoff : float [nm]
+        The kernel range rc; every box edge must stay above 2 rc.
+    kappa_sg : float [kJ/mol nm^5]
+        The SG coefficient, >= 0 (use ``kappa_sg_value`` to convert a Quantity).
+    threads : int or None
+        numba threads per call, as in ``fast_force.KernelDensityComputation``.
+    """
+
+    def __init__(self, kernel: PolynomialKernel, cutoff: float, kappa_sg: float, threads: int | None = None):
+        if not isinstance(kernel, PolynomialKernel):
+            raise TypeError(f"kernel must be a PolynomialKernel, got {kernel!r}")
+        if u.is_quantity(cutoff) or not (isinstance(cutoff, (int, float)) and math.isfinite(cutoff) and cutoff > 0):
+            raise ValueError(f"cutoff is the kernel range in nm as a positive float, got {cutoff!r}")
+        if u.is_quantity(kappa_sg) or not (isinstance(kappa_sg, (int, float)) and math.isfinite(kappa_sg) and kappa_sg >= 0):
+            raise ValueError(f"kappa_sg is a float in kJ/mol nm^5, >= 0 (see kappa_sg_value), got {kappa_sg!r}")
+        if threads is not None:
+            limit = numba.config.NUMBA_NUM_THREADS
+            if isinstance(threads, bool) or not (isinstance(threads, (int, np.integer)) and 1 <= threads <= limit):
+                raise ValueError(f"threads must be an int from 1 to {limit} (numba's NUMBA_NUM_THREADS) or None, got {threads!r}")
+            threads = int(threads)
+        self.kernel, self.cutoff, self.kappa_sg, self.threads = kernel, float(cutoff), float(kappa_sg), threads
+        a = [kernel.normalization * c / self.cutoff ** (3 + k) for k, c in enumerate(kernel.coefficients)]
+        self._w = tuple(float(x) for x in (a if len(a) > 1 else a + [0.0]))
+        self._g, self._t = _sg_coefficients(kernel, self.cutoff)
+        self._self_value = kernel.self_value(self.cutoff)
+        self._n_chunks = numba.config.NUMBA_NUM_THREADS
+        self._grid = None
+        self._stencil = None
+        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
+        self._pair_d = np.empty((self._n_chunks, 0, 3))
+
+    def __getstate__(self):  # OpenMM pickles the computation: the settings, not the buffers
+        return {"kernel": self.kernel, "cutoff": self.cutoff, "kappa_sg": self.kappa_sg, "threads": self.threads}
+
+    def __setstate__(self, state):
+        self.__init__(**state)
+
+    def __call__(self, state):
+        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        return self.energy_and_forces(positions, _box_lengths(state), state.getParameters()[CW])
+
+    def _cells(self, box):
+        if np.any(self.cutoff >= 0.5 * box):
+            raise ValueError(
+                f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
+                "use more particles or a smaller n_neighbors"
+            )
+        grid = tuple(int(length * CELLS_PER_CUTOFF / self.cutoff) for length in box)
+        if grid != self._grid:
+            axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
+            run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
+            self._grid, self._stencil = grid, (run_start, runs, by_rounding)
+        return np.array(grid, dtype=np.int64)
+
+    def _pairs(self, sorted_positions, cell_start, box, n_cells):
+        """fast_force's pass 1 with ``g = 1``: kernel sums and a cache of each pair's d = r_i - r_j."""
+        n = len(sorted_positions[0])
+        chunks = self._n_chunks
+        chunk_cells = np.searchsorted(cell_start, np.linspace(0, n, chunks + 1)[1:-1])
+        chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
+        ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
+        wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
+        if self._pair_j.shape[1] < wanted:
+            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
+            self._pair_d = np.empty((chunks, wanted, 3))
+        nsum = np.empty((chunks, n))
+        pair_first = np.empty(n, dtype=np.int64)
+        pair_last = np.empty(n, dtype=np.int64)
+        pair_count = np.zeros(chunks, dtype=np.int64)
+        while True:
+            _density_pass(
+                *sorted_positions, box, n_cells, cell_start, *self._stencil,
+                chunk_cells, self.cutoff**2, self._w, (1.0,), 0.0,
+                nsum, pair_first, pair_last, self._pair_j, self._pair_d, pair_count,
+            )  # fmt: skip
+            needed = int(pair_count.max())
+            if needed <= self._pair_j.shape[1]:
+                break
+            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
+            self._pair_d = np.empty((chunks, int(1.2 * needed), 3))
+        return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last
+
+    def energy_and_forces(self, positions, box_lengths, cw: float):
+        """A_SG [kJ/mol] and its forces (N, 3) [kJ/mol/nm] for ``positions`` [nm] in an orthorhombic box [nm]."""
+        positions = np.ascontiguousarray(positions, dtype=float)
+        box = np.asarray(box_lengths, dtype=float).reshape(3)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise ValueError(f"positions must be an (N, 3) array, got shape {positions.shape}")
+        if not np.isfinite(positions).all():
+            return math.nan, np.full(positions.shape, math.nan)
+        n_cells = self._cells(box)
+        previous = numba.get_num_threads()
+        if self.threads is not None:
+            numba.set_num_threads(self.threads)
+        try:
+            xs, ys, zs, order, cell_start = _sort_into_cells(positions, box, n_cells)
+            nsum, chunk_first, pair_first, pair_last = self._pairs((xs, ys, zs), cell_start, box, n_cells)
+            n = cw * (nsum + self._self_value)
+            grads = np.empty((self._n_chunks, len(n), 3))
+            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_d, self._g, grads)
+            grad = cw * grads.sum(axis=0)  # fixed order over chunks
+            square = np.einsum("ka,ka->k", grad, grad)
+            energy = 0.5 * self.kappa_sg * float(np.sum(square / n))
+            dadg = np.ascontiguousarray(self.kappa_sg * grad / n[:, None])
+            dadn = -0.5 * self.kappa_sg * square / n**2
+            forces = np.empty((self._n_chunks, len(n), 3))
+            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_d, self._g, self._t, float(cw), dadg, dadn, forces)
+            forces = _unsort_forces(forces, order)
+        finally:
+            numba.set_num_threads(previous)
+        return energy, forces
+
+
+def square_gradient_force(kernel: PolynomialKernel, cutoff: float, kappa_sg, cw: float = 1.0, threads: int | None = None) -> openmm.PythonForce:
+    """An ``openmm.PythonForce`` named "SquareGradient" computing A_SG (module docstring).
+
+    ``kappa_sg`` is a Quantity [energy length^5], > 0; ``cutoff`` rc [nm];
+    ``cw`` the default of the shared global parameter ``Cw``.
+    """
+    kappa = kappa_sg_value(kappa_sg)
+    if kappa == 0:
+        raise ValueError("kappa_sg = 0 has no square-gradient force: add none (add_square_gradient does that)")
+    if not (isinstance(cw, (int, float)) and math.isfinite(cw) and cw > 0):
+        raise ValueError(f"cw must be a positive number, got {cw!r}")
+    force = openmm.PythonForce(SquareGradientComputation(kernel, cutoff, kappa, threads), {CW: float(cw)})
+    force.setName(FORCE_NAME)
+    force.setUsesPeriodicBoundaryConditions(True)
+    return force
+
+
+def _cw_default(system: openmm.System, fallback: float) -> float:
+    """The default value of ``Cw`` already declared by a force of the System (else ``fallback``)."""
+    for force in system.getForces():
+        if isinstance(force, openmm.PythonForce):
+            parameters = force.getGlobalParameters()
+            if CW in parameters:
+                return float(parameters[CW])
+        elif hasattr(force, "getNumGlobalParameters"):
+            for k in range(force.getNumGlobalParameters()):
+                if force.getGlobalParameterName(k) == CW:
+                    return float(force.getGlobalParameterDefaultValue(k))
+    return fallback
+
+
+def add_square_gradient(system: openmm.System, model, kappa_sg, threads: int | None = None):
+    """Append the SG force of ``model`` (its kernel, rc, Cw) to ``system``; return the force index.
+
+    ``kappa_sg`` is a Quantity [energy length^5] >= 0; zero adds nothing and
+    returns None (the model holds no more than the scene asks for). Call it
+    before making a Context from ``system``, or rebuild the Context after
+    (``simulation.context.reinitialize(preserveState=True)``).
+    """
+    kappa = kappa_sg_value(kappa_sg)
+    if kappa == 0:
+        return None
+    if system.getNumParticles() == 0:
+        raise ValueError("the System has no particles: build it with model.create_system(...) first")
+    cw = _cw_default(system, model.cw)
+    return system.addForce(square_gradient_force(model.kernel, model.rc, kappa * KAPPA_UNIT, cw, threads))
+
+
+# -- numpy analysis: per-particle gradients and the pressure tensor ------------------------
+
+
+def _checked(model, positions, box_lengths):
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box_lengths, dtype=float).reshape(3)
+    if np.any(model.rc >= 0.5 * box):
+        raise ValueError(f"the kernel cutoff {model.rc:.4g} nm must be below half the box {box}")
+    return positions, box
+
+
+def _pair_gradients(kernel, rc, cw, positions, box):
+    """By a periodic k-d tree: pairs (i, j), d = r_i - r_j, ``w'/r`` and ``(w'' - w'/r)/r^2`` per pair, n_k and grad n_k."""
+    wrapped = np.mod(positions, box)
+    wrapped[wrapped >= box] = 0.0
+    pairs = cKDTree(wrapped, boxsize=box).query_pairs(rc, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = wrapped[i] - wrapped[j]
+    d -= box * np.round(d / box)
+    r = np.linalg.norm(d, axis=1)
+    n = np.full(len(positions), kernel.self_value(rc))
+    w = kernel.value(r, rc)
+    np.add.at(n, i, w)
+    np.add.at(n, j, w)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.where(r > 0, kernel.derivative(r, rc) / r, kernel.second_derivative(0.0, rc))
+        t = np.where(r > 0, (kernel.second_derivative(r, rc) - g) / r**2, 0.0)
+    u_pair = g[:, None] * d
+    grad = np.zeros_like(positions)
+    np.add.at(grad, i, u_pair)
+    np.add.at(grad, j, -u_pair)
+    return i, j, d, g, t, cw * n, cw * grad
+
+
+def kernel_density_gradients(model, positions, box_lengths, cw: float | None = None):
+    """Per-particle kernel densities n_k [nm^-3] and gradients grad n_k [nm^-4], (N,) and (N, 3), numpy.
+
+    For analysis (the SG energy of particle k is ``kappa |grad n_k|^2/(2 n_k)``);
+    ``cw`` defaults to ``model.cw``; positions [nm], orthorhombic box [nm].
+    """
+    positions, box = _checked(model, positions, box_lengths)
+    *_, n, grad = _pair_gradients(model.kernel, model.rc, model.cw if cw is None else cw, positions, box)
+    return n, grad
+
+
+def square_gradient_virial(model, kappa_sg, positions, box_lengths, cw: float | None = None) -> np.ndarray:
+    """The SG part of the pressure tensor [kJ/mol/nm^3], (3, 3), ``(1/V) sum_{i<j} d_ij (x) F_ij``.
+
+    Add it to ``pressure.virial_pressure(model, ...)`` (the EoS part and the
+    ideal ``N kT/V``) for the full tensor. Exact although ``F_ij`` is not
+    central: A_SG depends on positions only through the pair vectors, so this
+    is ``-(1/V) dA_SG/d(strain)`` (``P_aa = -(1/V) dA/d ln L_a``). ``positions`` [nm],
+    ``box_lengths`` [nm] (orthorhombic), ``kappa_sg`` a Quantity; ``cw``
+    defaults to ``model.cw``. Zero for kappa_SG = 0.
+    """
+    kappa = kappa_sg_value(kappa_sg)
+    if kappa == 0:
+        return np.zeros((3, 3))
+    positions, box = _checked(model, positions, box_lengths)
+    cw = model.cw if cw is None else cw
+    i, j, d, g, t, n, grad = _pair_gradients(model.kernel, model.rc, cw, positions, box)
+    dadg = kappa * grad / n[:, None]
+    dadn = -0.5 * kappa * np.einsum("ka,ka->k", grad, grad) / n**2
+    v = dadg[i] - dadg[j]
+    scalar = (dadn[i] + dadn[j]) * g + t * np.einsum("pa,pa->p", d, v)
+    pair_force = -cw * (g[:, None] * v + scalar[:, None] * d)  # F_ij, module docstring
+    return np.einsum("pa,pb->ab", d, pair_force) / float(np.prod(box))
