@@ -52,6 +52,7 @@ def measure_point(point: dict) -> dict:
     estimate, (stable, unstable) = measure_critical_timestep(
         model, scene.friction, particles_for(point["nc"]), n_steps=point["steps"],
         low=point["low"], high=point["high"], iterations=point["iterations"], platform=point["platform"],
+        integrator=point.get("integrator", "euler"),
     )
     ps = unit.picosecond
     return {"kt_r": scene.fluid.reduced_compressibility, "estimate_ps": estimate.value_in_unit(ps),
@@ -69,6 +70,7 @@ def main(argv=None) -> None:
     parser.add_argument("--low", type=float, default=0.5, help="bracket, multiples of the estimate")
     parser.add_argument("--high", type=float, default=3.0)
     parser.add_argument("--platform", default="CPU")
+    parser.add_argument("--integrator", default="euler", help="euler or leimkuhler-matthews (the estimate is Euler's)")
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (timings are not the point here)")
     parser.add_argument("--out", type=Path, default=Path("docs/critical_timestep"))
     parser.add_argument("--quick", action="store_true", help="Nc = 32 only, one kt_rm and Nm, 300 steps, 2 iterations")
@@ -80,6 +82,8 @@ def main(argv=None) -> None:
     points = [{"nc": nc, "kt_rm": kt, "nm": nm, "steps": args.steps, "iterations": args.iterations,
                "low": args.low, "high": args.high, "platform": args.platform}
               for nm in args.nm for kt in args.kt_rm for nc in args.nc]
+    if args.integrator != "euler":  # Euler points keep the keys of the committed scan, so it resumes
+        points = [{**p, "integrator": args.integrator} for p in points]
     with ProcessPoolExecutor(max_workers=args.workers) as executor:
         records = run_scan(measure_point, points, args.out / "scan.jsonl", executor=executor)
     rows = [{**record["point"], **record["result"]} for record in records if "result" in record]
@@ -93,7 +97,8 @@ def main(argv=None) -> None:
     fit = np.polyfit(np.log(nc), np.log(ratio), 1) if len(set(nc)) > 1 else (0.0, math.log(ratio.mean()))
     lines = ["# Critical time step: linear-stability estimate against measured blow-up", "",
              f"Command: `python examples/critical_timestep.py {argv_text}`  ",
-             f"Machine: {describe_machine()}; platform {args.platform}. NVT from a lattice, HDPE melt (Table 1 parameters), "
+             f"Machine: {describe_machine()}; platform {args.platform}. Integrator {args.integrator}. "
+             "NVT from a lattice, HDPE melt (Table 1 parameters), "
              f"blow-up = the stability guard fires within {args.steps} steps; bisection with {args.iterations} halvings "
              f"of [{args.low}, {args.high}] x estimate.", "",
              "| Nm | kt_rm | kt_r | Nc | estimate [ps] | measured [ps] (stable-unstable) | measured/estimate |",

@@ -140,8 +140,9 @@ def blows_up(model, dynamics, n_particles: int, n_steps: int, *, seed: int = 1, 
 
 
 def measure_critical_timestep(model, friction, n_particles: int, *, n_steps: int = 2000, low: float = 0.5,
-                              high: float = 3.0, iterations: int = 6, seed: int = 1, platform: str = "CPU"):
-    """Bisect the time step at which the guard fires within ``n_steps`` (NVT).
+                              high: float = 3.0, iterations: int = 6, seed: int = 1, platform: str = "CPU",
+                              integrator: str = "euler"):
+    """Bisect the time step at which the guard fires within ``n_steps`` (NVT, ``integrator``).
 
     ``low`` and ``high`` bracket it as multiples of the linear-stability
     estimate; returns ``(estimate, (stable, unstable))`` as Quantities in ps,
@@ -151,7 +152,7 @@ def measure_critical_timestep(model, friction, n_particles: int, *, n_steps: int
     estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction))
 
     def unstable(fraction):
-        dynamics = BrownianDynamics(timestep=fraction * estimate, friction=friction)
+        dynamics = BrownianDynamics(timestep=fraction * estimate, friction=friction, integrator=integrator)
         return blows_up(model, dynamics, n_particles, n_steps, seed=seed, platform=platform)
 
     if unstable(low):
