@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import sys
 import tempfile
 import time
@@ -52,32 +53,48 @@ def scene(name: str):
     raise ValueError(f"unknown scene {name!r}")
 
 
-def measure_point(point: dict) -> dict:
-    """One chart point (picklable, for the scan's worker processes)."""
+def _setup(point: dict, n_particles: int | None = None):
     fluid, friction = scene(point["scene"])
     model = KernelBDModel(fluid, n_neighbors=point["nc"])
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=friction, pressure=1 * unit.atmosphere)
     dynamics = BrownianDynamics(timestep=point["dt_fraction"] * critical_timestep(model, probe), friction=friction,
                                 pressure=1 * unit.atmosphere, barostat_interval=10, integrator=point["integrator"])
-    simulation = model.create_simulation(point["particles"], dynamics, seed=point["seed"], platform="CPU")
-    simulation.step(50)  # warm-up (numba compile, neighbour structures)
-    started = time.perf_counter()
-    simulation.step(point["timed_steps"])
-    seconds_per_step = (time.perf_counter() - started) / point["timed_steps"]
+    simulation = model.create_simulation(n_particles or point["particles"], dynamics, seed=point["seed"], platform="CPU")
+    return model, dynamics, simulation
+
+
+def measure_point(point: dict) -> dict:
+    """The accuracy of one chart point (picklable, for the scan's worker processes)."""
+    model, dynamics, simulation = _setup(point)
     with tempfile.TemporaryDirectory() as folder:
         m = measure_run(model, dynamics, point["particles"], point["steps"], folder, report_interval=25,
                         frame_interval=100, progress=False, plot=False, simulation=simulation)
-    tau = model.reduced_units.tau
     return {
-        "kt_r": fluid.reduced_compressibility,
+        "kt_r": model.fluid.reduced_compressibility,
         "dt_ps": dynamics.dt,
         "density_ratio": m.density_ratio.value, "density_ratio_err": m.density_ratio.error,
         "compressibility_ratio": m.compressibility_ratio.value, "compressibility_ratio_err": m.compressibility_ratio.error,
         "diffusion_ratio": m.diffusion_ratio.value, "diffusion_ratio_err": m.diffusion_ratio.error,
-        "ms_per_step": 1e3 * seconds_per_step,
-        # wall seconds per unit of reduced time per particle
-        "cost": seconds_per_step / (dynamics.dt / tau) / point["particles"],
     }
+
+
+def time_point(point: dict, n_particles: int) -> dict:
+    """The cost of one chart point: plain NPT steps of ``n_particles`` after a warm-up, timed.
+
+    All points are timed one after the other in one pass, after the accuracy
+    scan, so that their costs are measured under the same conditions. The
+    accuracy ratios are intensive and measured on fewer particles; the cost is
+    timed at a production size, where the kernel sums, not the fixed cost of a
+    step, dominate (at N = 1000 the fixed cost would favour long kernels).
+    """
+    model, dynamics, simulation = _setup(point, n_particles)
+    simulation.step(50)  # warm-up: numba compile, neighbour structures
+    started = time.perf_counter()
+    simulation.step(point["timed_steps"])
+    seconds_per_step = (time.perf_counter() - started) / point["timed_steps"]
+    tau = model.reduced_units.tau
+    # wall seconds per unit of reduced time per particle
+    return {"ms_per_step": 1e3 * seconds_per_step, "cost": seconds_per_step / (dynamics.dt / tau) / n_particles}
 
 
 def main(argv=None) -> None:
@@ -89,6 +106,7 @@ def main(argv=None) -> None:
     parser.add_argument("--particles", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=8000, help="steps of each measured NPT run")
     parser.add_argument("--timed-steps", type=int, default=300)
+    parser.add_argument("--timing-particles", type=int, default=16000, help="N of the timed runs that give the cost")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("docs/accuracy_speed"))
     parser.add_argument("--quick", action="store_true", help="HDPE, Nc = 64, one dt, both integrators, 300 particles, 600 steps")
@@ -96,6 +114,7 @@ def main(argv=None) -> None:
     argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
     if args.quick:
         args.scenes, args.nc, args.dt_fractions, args.particles, args.steps, args.timed_steps = ["hdpe"], [64], [0.3], 300, 600, 50
+        args.timing_particles = 300
     args.out.mkdir(parents=True, exist_ok=True)
     points = [{"scene": s, "nc": nc, "dt_fraction": f, "integrator": i, "particles": args.particles, "steps": args.steps,
                "timed_steps": args.timed_steps, "seed": args.seed}
@@ -105,7 +124,9 @@ def main(argv=None) -> None:
 
     with ProcessPoolExecutor(max_workers=1) as executor:
         records = run_scan(measure_point, points, args.out / "scan.jsonl", executor=executor)
-    rows = [{**r["point"], **r["result"]} for r in records if "result" in r]
+    load_before = os.getloadavg()[0]
+    rows = [{**r["point"], **r["result"], **time_point(r["point"], args.timing_particles)} for r in records if "result" in r]
+    load_after = os.getloadavg()[0]
     with open(args.out / "chart.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, CHART_FIELDS, extrasaction="ignore")
         writer.writeheader()
@@ -116,7 +137,8 @@ def main(argv=None) -> None:
              f"Command: `python examples/accuracy_speed.py {argv_text}`  ",
              f"Machine: {describe_machine()} (shared); OpenMM CPU platform with the "
              f"numba backend; N = {args.particles}, NPT at 1 atm, {args.steps} steps per point; cost = wall seconds per "
-             "unit of reduced time per particle (timed plain steps, one run at a time). Errors: one standard error. "
+             f"unit of reduced time per particle (plain steps, all points timed in one pass after the scan; 1-min load "
+             f"average {load_before:.2f} before and {load_after:.2f} after it). Errors: one standard error. "
              "Pareto front (no other point both cheaper and more accurate in the worst of the three errors) marked *.", "",
              "| scene | Nc | integrator | dt/dt_crit,est | n/n_eos | kappa/kappa_eos | D/D_E | ms/step | cost | front |",
              "|---|---|---|---|---|---|---|---|---|---|"]

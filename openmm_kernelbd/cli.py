@@ -5,6 +5,9 @@ and reports how the measured density, compressibility and self-diffusion
 compare with the exact EoS and Einstein values. Everything it writes goes to
 one output folder: ``state.csv`` (time series), ``trajectory.dcd`` (unwrapped
 positions), ``summary.txt`` and ``summary.png``.
+
+``kernelbd advise`` proposes the cheapest Nc, integrator and time step that
+meet requested accuracies, from the measured chart (``advisor``).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import openmm.unit as u
 from .model import BrownianDynamics, KernelBDModel
 from .scenes import hdpe_melt
 from .stability import SimulationBlowUp, critical_timestep
+from .advisor import Request, advise
 from .measure import measure_run
 
 #: Fraction of the estimated critical step used when --dt is not given; the
@@ -54,18 +58,43 @@ def _parser() -> argparse.ArgumentParser:
     scene.add_argument("--out", type=Path, default=Path("kernelbd-output"), help="output folder")
     scene.add_argument("--quick", action="store_true", help="a seconds-long smoke run (500 particles, 600 steps)")
     scene.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    advice = commands.add_parser(
+        "advise",
+        help="the cheapest Nc, integrator and dt that meet an accuracy, from the measured chart",
+        description=(
+            "Propose the cheapest kernel (Nc), integrator and time step for the HDPE melt of Table 1 "
+            "with Nm monomers per particle and compressibility kt_rm, from the measured accuracy-against-speed "
+            "chart (docs/accuracy_speed), and say whether Cw and C_zeta calibration are needed. Tolerances are "
+            "on |ratio - 1| of n_sim/n_eos, kappa_sim/kappa_eos and D_sim/D_Einstein."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    advice.add_argument("--nm", type=int, default=32, help="Nm, monomers per particle")
+    advice.add_argument("--kappa", type=float, default=1.0, help="kt_rm, reduced per-monomer compressibility")
+    advice.add_argument("--density-tol", type=float, default=0.005, help="tolerance on n_sim/n_eos")
+    advice.add_argument("--compressibility-tol", type=float, default=0.10, help="tolerance on kappa_sim/kappa_eos")
+    advice.add_argument("--diffusion-tol", type=float, default=0.02, help="tolerance on D_sim/D_Einstein")
+    advice.add_argument("--no-calibration", action="store_true", help="meet the tolerances without Cw or C_zeta calibration")
     return parser
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    if args.quick:
+    if args.command == "run" and args.quick:
         args.particles, args.steps, args.report, args.frames = 500, 600, 20, 20
     try:
-        return run_scene(args)
+        return advise_scene(args) if args.command == "advise" else run_scene(args)
     except (ValueError, TypeError, SimulationBlowUp) as error:
         print(f"kernelbd: error: {error}", file=sys.stderr)
         return 2
+
+
+def advise_scene(args) -> int:
+    scene = hdpe_melt(args.nm, args.kappa)
+    request = Request(args.density_tol, args.compressibility_tol, args.diffusion_tol, calibrate=not args.no_calibration)
+    print("\n".join(advise(scene.fluid, scene.friction, request).lines()))
+    return 0
 
 
 def run_scene(args) -> int:

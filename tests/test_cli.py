@@ -73,3 +73,16 @@ def test_reporter_densities_match_the_numpy_twin(tmp_path):
     assert row["max_kernel_density_nm3"][-1] == pytest.approx(n.max(), rel=1e-12)
     energy = state.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) / 400
     assert row["energy_per_particle_kj_mol"][-1] == pytest.approx(energy, rel=1e-12)
+
+
+def test_advise_proposes_a_shorter_kernel_for_a_looser_request(capsys):
+    # On the committed chart: kappa within 10 % needs Nc = 256; within 50 % a shorter kernel does.
+    assert main(["advise"]) == 0
+    tight = capsys.readouterr().out
+    assert main(["advise", "--compressibility-tol", "0.5"]) == 0
+    loose = capsys.readouterr().out
+    nc = [float(text.split("Nc = ")[1].split(",")[0]) for text in (tight, loose)]
+    assert nc[1] < nc[0]
+    assert "calibration needed" in tight
+    assert main(["advise", "--compressibility-tol", "0.01"]) == 2
+    assert "no measured setting" in capsys.readouterr().err

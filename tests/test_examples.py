@@ -63,3 +63,12 @@ def test_critical_timestep_quick(tmp_path):
     assert float(rows[0]["stable_ps"]) < float(rows[0]["unstable_ps"])
     # The scan file lets a stopped run resume: one finished point recorded.
     assert len((tmp_path / "scan.jsonl").read_text().splitlines()) == 1
+
+
+def test_accuracy_speed_quick(tmp_path):
+    load("accuracy_speed").main(["--quick", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "chart.csv")))
+    assert {r["integrator"] for r in rows} == {"euler", "leimkuhler-matthews"}
+    assert all(float(r["cost"]) > 0 and float(r["ms_per_step"]) > 0 for r in rows)
+    assert (tmp_path / "accuracy_speed.png").stat().st_size > 0
+    assert "*" in (tmp_path / "chart.md").read_text()  # at least one point on the Pareto front
