@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     scene.add_argument("--nc", type=float, default=128, help="Nc, ideal neighbours inside the kernel range (4 pi/3) rc^3 nr")
     scene.add_argument("--kappa", type=float, default=1.0, help="kt_rm, reduced per-monomer compressibility kappa_r (rho_r/mm) kB T (eq 34)")
     scene.add_argument("--particles", "-n", type=int, default=2000, help="N, number of particles")
-    scene.add_argument("--steps", type=int, default=10000, help="number of time steps")
+    scene.add_argument("--steps", type=int, default=30000, help="number of time steps")
     scene.add_argument("--dt", type=float, default=None, help=f"time step in ps (default: {SAFE_FRACTION} x the linear-stability estimate of dt_crit)")
     scene.add_argument("--pressure", type=float, default=1.0, help="pressure in atm")
     scene.add_argument("--nvt", action="store_true", help="constant volume at the EoS density instead of NPT")
