@@ -67,8 +67,9 @@ def measure_point(point: dict) -> dict:
     """The accuracy of one chart point (picklable, for the scan's worker processes)."""
     model, dynamics, simulation = _setup(point)
     with tempfile.TemporaryDirectory() as folder:
+        # 80 frames for the MSD: every 100 steps in the committed 8000-step runs.
         m = measure_run(model, dynamics, point["particles"], point["steps"], folder, report_interval=25,
-                        frame_interval=100, progress=False, plot=False, simulation=simulation)
+                        frame_interval=max(1, point["steps"] // 80), progress=False, plot=False, simulation=simulation)
     return {
         "kt_r": model.fluid.reduced_compressibility,
         "dt_ps": dynamics.dt,
