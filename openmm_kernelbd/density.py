@@ -29,14 +29,25 @@ def kernel_densities(positions, box_lengths, kernel: PolynomialKernel, cutoff: f
         raise ValueError("positions contain NaN or infinity")
     if np.any(cutoff >= 0.5 * box):
         raise ValueError(f"the kernel cutoff {cutoff:.4g} nm must be below half the box {box}")
-    wrapped = np.mod(positions, box)
-    wrapped[wrapped >= box] = 0.0  # mod can round up to exactly the box length
-    tree = cKDTree(wrapped, boxsize=box)
-    pairs = tree.query_pairs(cutoff, output_type="ndarray")
-    d = wrapped[pairs[:, 0]] - wrapped[pairs[:, 1]]
-    d -= box * np.round(d / box)
-    w = kernel.value(np.linalg.norm(d, axis=1), cutoff)
+    i, j, _, r = periodic_pairs(positions, box, cutoff)
+    w = kernel.value(r, cutoff)
     n = np.full(len(positions), kernel.self_value(cutoff))
-    np.add.at(n, pairs[:, 0], w)
-    np.add.at(n, pairs[:, 1], w)
+    np.add.at(n, i, w)
+    np.add.at(n, j, w)
     return cw * n
+
+
+def periodic_pairs(positions, box, cutoff: float):
+    """All pairs closer than ``cutoff`` [nm] in an orthorhombic periodic box [nm].
+
+    Returns ``(i, j, d, r)``: index arrays with i < j, the minimum-image
+    separations ``d = r_i - r_j`` (M, 3) and their lengths (M,).
+    """
+    box = np.asarray(box, dtype=float)
+    wrapped = np.mod(np.asarray(positions, dtype=float), box)
+    wrapped[wrapped >= box] = 0.0  # mod can round up to exactly the box length
+    pairs = cKDTree(wrapped, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = wrapped[i] - wrapped[j]
+    d -= box * np.round(d / box)
+    return i, j, d, np.linalg.norm(d, axis=1)

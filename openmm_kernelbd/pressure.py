@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 import openmm.unit as u
-from scipy.spatial import cKDTree
 
 from .analysis import block_average, detect_equilibration
-from .density import kernel_densities
+from .density import kernel_densities, periodic_pairs
 from .runner import run
 from .stability import StabilityGuard
 
@@ -35,13 +34,7 @@ def virial_pressure(model, positions, box_lengths) -> np.ndarray:
     fluid, kernel, rc, cw = model.fluid, model.kernel, model.rc, model.cw
     n = kernel_densities(positions, box, kernel, rc, cw)
     fprime = fluid.p_ex(n) / n**2
-    wrapped = np.mod(positions, box)
-    wrapped[wrapped >= box] = 0.0
-    pairs = cKDTree(wrapped, boxsize=box).query_pairs(rc, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = wrapped[i] - wrapped[j]
-    d -= box * np.round(d / box)
-    r = np.linalg.norm(d, axis=1)
+    i, j, d, r = periodic_pairs(positions, box, rc)
     scalar = -cw * (fprime[i] + fprime[j]) * kernel.derivative(r, rc) / r  # F_ij = scalar * d
     volume = float(np.prod(box))
     tensor = np.einsum("p,pa,pb->ab", scalar, d, d) / volume

@@ -68,7 +68,6 @@ import numba
 import numpy as np
 import openmm
 import openmm.unit as u
-from scipy.spatial import cKDTree
 
 from . import units
 from .fast_force import (
@@ -84,6 +83,7 @@ from .fast_force import (
     _unsort_forces,
     _sort_into_cells,
 )
+from .density import periodic_pairs
 from .force import CW
 from .kernels import PolynomialKernel
 
@@ -367,13 +367,7 @@ def _checked(model, positions, box_lengths):
 
 def _pair_gradients(kernel, rc, cw, positions, box):
     """By a periodic k-d tree: pairs (i, j), d = r_i - r_j, ``w'/r`` and ``(w'' - w'/r)/r^2`` per pair, n_k and grad n_k."""
-    wrapped = np.mod(positions, box)
-    wrapped[wrapped >= box] = 0.0
-    pairs = cKDTree(wrapped, boxsize=box).query_pairs(rc, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = wrapped[i] - wrapped[j]
-    d -= box * np.round(d / box)
-    r = np.linalg.norm(d, axis=1)
+    i, j, d, r = periodic_pairs(positions, box, rc)
     n = np.full(len(positions), kernel.self_value(rc))
     w = kernel.value(r, rc)
     np.add.at(n, i, w)
