@@ -429,7 +429,83 @@ def _box_lengths(state) -> np.ndarray:
 # -- the computation -----------------------------------------------------------------
 
 
-class KernelDensityComputation:
+class CellPairPass:
+    """Pass 1 over a cell list, shared by this force and the square-gradient one.
+
+    Holds the settings both validate (kernel, cutoff [nm], numba threads), the
+    cell grid of the current box and the pair cache: for each pair closer than
+    rc, the partner index and a 3-vector (``g(r) d`` with ``g`` the
+    coefficients given to ``_pair_pass``).
+    """
+
+    def __init__(self, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
+        if not isinstance(kernel, PolynomialKernel):
+            raise TypeError(f"kernel must be a PolynomialKernel, got {kernel!r}")
+        if u.is_quantity(cutoff) or not (isinstance(cutoff, (int, float)) and math.isfinite(cutoff) and cutoff > 0):
+            raise ValueError(f"cutoff is the kernel range in nm as a positive float, got {cutoff!r}")
+        if threads is not None:
+            limit = numba.config.NUMBA_NUM_THREADS
+            if isinstance(threads, bool) or not (isinstance(threads, (int, np.integer)) and 1 <= threads <= limit):
+                raise ValueError(
+                    f"threads must be an int from 1 to {limit} (numba's NUMBA_NUM_THREADS) or None, got {threads!r}"
+                )
+            threads = int(threads)
+        self.kernel, self.cutoff, self.threads = kernel, float(cutoff), threads
+        self._w, self._g, self._g_inverse = _kernel_coefficients(kernel, self.cutoff)
+        self._self_value = kernel.self_value(self.cutoff)
+        # Fixed for the process, not by the thread count, so that results do not depend on it.
+        self._n_chunks = numba.config.NUMBA_NUM_THREADS
+        self._grid = None
+        self._stencil = None
+        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
+        self._pair_v = np.empty((self._n_chunks, 0, 3))
+
+    def _cells(self, box: np.ndarray) -> np.ndarray:
+        """The cell grid for this box; the stencil is rebuilt only when the grid changes."""
+        if np.any(self.cutoff >= 0.5 * box):
+            raise ValueError(
+                f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
+                "use more particles or a smaller n_neighbors"
+            )
+        grid = tuple(int(length * CELLS_PER_CUTOFF / self.cutoff) for length in box)
+        if grid != self._grid:
+            axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
+            run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
+            self._grid, self._stencil = grid, (run_start, runs, by_rounding)
+        return np.array(grid, dtype=np.int64)
+
+    def _pair_pass(self, sorted_positions, cell_start, box, n_cells, g, g_inverse):
+        """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds;
+        the cache holds ``(g_inverse/r + sum g_k r^k) d`` per pair."""
+        n = len(sorted_positions[0])
+        chunks = self._n_chunks
+        # Chunks of whole cells holding about equal numbers of particles.
+        chunk_cells = np.searchsorted(cell_start, np.linspace(0, n, chunks + 1)[1:-1])
+        chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
+        ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
+        wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
+        if self._pair_j.shape[1] < wanted:
+            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
+            self._pair_v = np.empty((chunks, wanted, 3))
+        nsum = np.empty((chunks, n))
+        pair_first = np.empty(n, dtype=np.int64)
+        pair_last = np.empty(n, dtype=np.int64)
+        pair_count = np.zeros(chunks, dtype=np.int64)
+        while True:
+            _density_pass(
+                *sorted_positions, box, n_cells, cell_start, *self._stencil,
+                chunk_cells, self.cutoff**2, self._w, g, g_inverse,
+                nsum, pair_first, pair_last, self._pair_j, self._pair_v, pair_count,
+            )  # fmt: skip
+            needed = int(pair_count.max())
+            if needed <= self._pair_j.shape[1]:
+                break
+            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
+            self._pair_v = np.empty((chunks, int(1.2 * needed), 3))
+        return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last
+
+
+class KernelDensityComputation(CellPairPass):
     """The PythonForce computation: a State in, (energy [kJ/mol], forces [kJ/mol/nm]) out.
 
     Parameters
@@ -452,26 +528,8 @@ class KernelDensityComputation:
     def __init__(self, fluid: Fluid, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
         if not isinstance(fluid, Fluid):
             raise TypeError(f"fluid must be a Fluid, got {fluid!r}")
-        if not isinstance(kernel, PolynomialKernel):
-            raise TypeError(f"kernel must be a PolynomialKernel, got {kernel!r}")
-        if u.is_quantity(cutoff) or not (isinstance(cutoff, (int, float)) and math.isfinite(cutoff) and cutoff > 0):
-            raise ValueError(f"cutoff is the kernel range in nm as a positive float, got {cutoff!r}")
-        if threads is not None:
-            limit = numba.config.NUMBA_NUM_THREADS
-            if isinstance(threads, bool) or not (isinstance(threads, (int, np.integer)) and 1 <= threads <= limit):
-                raise ValueError(
-                    f"threads must be an int from 1 to {limit} (numba's NUMBA_NUM_THREADS) or None, got {threads!r}"
-                )
-            threads = int(threads)
-        self.fluid, self.kernel, self.cutoff, self.threads = fluid, kernel, float(cutoff), threads
-        self._w, self._g, self._g_inverse = _kernel_coefficients(kernel, self.cutoff)
-        self._self_value = kernel.self_value(self.cutoff)
-        # Fixed for the process, not by the thread count, so that results do not depend on it.
-        self._n_chunks = numba.config.NUMBA_NUM_THREADS
-        self._grid = None
-        self._stencil = None
-        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
-        self._pair_v = np.empty((self._n_chunks, 0, 3))
+        super().__init__(kernel, cutoff, threads)
+        self.fluid = fluid
 
     def __getstate__(self):  # OpenMM pickles the computation: keep the settings, not the buffers
         return {"fluid": self.fluid, "kernel": self.kernel, "cutoff": self.cutoff, "threads": self.threads}
@@ -509,49 +567,6 @@ class KernelDensityComputation:
         return result
 
     # -- the phases ---------------------------------------------------------------------
-    def _cells(self, box: np.ndarray) -> np.ndarray:
-        """The cell grid for this box; the stencil is rebuilt only when the grid changes."""
-        if np.any(self.cutoff >= 0.5 * box):
-            raise ValueError(
-                f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
-                "use more particles or a smaller n_neighbors"
-            )
-        grid = tuple(int(length * CELLS_PER_CUTOFF / self.cutoff) for length in box)
-        if grid != self._grid:
-            axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
-            run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
-            self._grid, self._stencil = grid, (run_start, runs, by_rounding)
-        return np.array(grid, dtype=np.int64)
-
-    def _density_pass(self, sorted_positions, cell_start, box, n_cells):
-        """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds."""
-        n = len(sorted_positions[0])
-        chunks = self._n_chunks
-        # Chunks of whole cells holding about equal numbers of particles.
-        chunk_cells = np.searchsorted(cell_start, np.linspace(0, n, chunks + 1)[1:-1])
-        chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
-        ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
-        wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
-        if self._pair_j.shape[1] < wanted:
-            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
-            self._pair_v = np.empty((chunks, wanted, 3))
-        nsum = np.empty((chunks, n))
-        pair_first = np.empty(n, dtype=np.int64)
-        pair_last = np.empty(n, dtype=np.int64)
-        pair_count = np.zeros(chunks, dtype=np.int64)
-        while True:
-            _density_pass(
-                *sorted_positions, box, n_cells, cell_start, *self._stencil,
-                chunk_cells, self.cutoff**2, self._w, self._g, self._g_inverse,
-                nsum, pair_first, pair_last, self._pair_j, self._pair_v, pair_count,
-            )  # fmt: skip
-            needed = int(pair_count.max())
-            if needed <= self._pair_j.shape[1]:
-                break
-            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
-            self._pair_v = np.empty((chunks, int(1.2 * needed), 3))
-        return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last
-
     def _evaluate(self, positions, box_lengths, cw, marks):
         mark = (lambda name: marks.append((name, time.perf_counter()))) if marks is not None else (lambda name: None)
         mark("start")
@@ -569,7 +584,7 @@ class KernelDensityComputation:
         try:
             xs, ys, zs, order, cell_start = _sort_into_cells(positions, box, n_cells)
             mark("cell_list")
-            nsum, chunk_first, pair_first, pair_last = self._density_pass((xs, ys, zs), cell_start, box, n_cells)
+            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells, self._g, self._g_inverse)
             mark("density_pass")
             n = cw * (nsum + self._self_value)
             try:

@@ -70,19 +70,7 @@ import openmm
 import openmm.unit as u
 
 from . import units
-from .fast_force import (
-    CELLS_PER_CUTOFF,
-    _PAIR_CAPACITY_FACTOR,
-    _box_lengths,
-    _cell_runs,
-    _density_pass,
-    _half_stencil,
-    _horner,
-    _jit,
-    _sum_chunks,
-    _unsort_forces,
-    _sort_into_cells,
-)
+from .fast_force import CellPairPass, _box_lengths, _horner, _jit, _sort_into_cells, _unsort_forces
 from .density import periodic_pairs
 from .force import CW
 from .kernels import PolynomialKernel
@@ -186,7 +174,7 @@ def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coeffic
 # -- the computation -----------------------------------------------------------------
 
 
-class SquareGradientComputation:
+class SquareGradientComputation(CellPairPass):
     """The PythonForce computation of A_SG: a State in, (energy [kJ/mol], forces [kJ/mol/nm]) out.
 
     Parameters
@@ -202,27 +190,11 @@ class SquareGradientComputation:
     """
 
     def __init__(self, kernel: PolynomialKernel, cutoff: float, kappa_sg: float, threads: int | None = None):
-        if not isinstance(kernel, PolynomialKernel):
-            raise TypeError(f"kernel must be a PolynomialKernel, got {kernel!r}")
-        if u.is_quantity(cutoff) or not (isinstance(cutoff, (int, float)) and math.isfinite(cutoff) and cutoff > 0):
-            raise ValueError(f"cutoff is the kernel range in nm as a positive float, got {cutoff!r}")
         if u.is_quantity(kappa_sg) or not (isinstance(kappa_sg, (int, float)) and math.isfinite(kappa_sg) and kappa_sg >= 0):
             raise ValueError(f"kappa_sg is a float in kJ/mol nm^5, >= 0 (see kappa_sg_value), got {kappa_sg!r}")
-        if threads is not None:
-            limit = numba.config.NUMBA_NUM_THREADS
-            if isinstance(threads, bool) or not (isinstance(threads, (int, np.integer)) and 1 <= threads <= limit):
-                raise ValueError(f"threads must be an int from 1 to {limit} (numba's NUMBA_NUM_THREADS) or None, got {threads!r}")
-            threads = int(threads)
-        self.kernel, self.cutoff, self.kappa_sg, self.threads = kernel, float(cutoff), float(kappa_sg), threads
-        a = [kernel.normalization * c / self.cutoff ** (3 + k) for k, c in enumerate(kernel.coefficients)]
-        self._w = tuple(float(x) for x in (a if len(a) > 1 else a + [0.0]))
+        super().__init__(kernel, cutoff, threads)
+        self.kappa_sg = float(kappa_sg)
         self._g, self._t = _sg_coefficients(kernel, self.cutoff)
-        self._self_value = kernel.self_value(self.cutoff)
-        self._n_chunks = numba.config.NUMBA_NUM_THREADS
-        self._grid = None
-        self._stencil = None
-        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
-        self._pair_d = np.empty((self._n_chunks, 0, 3))
 
     def __getstate__(self):  # OpenMM pickles the computation: the settings, not the buffers
         return {"kernel": self.kernel, "cutoff": self.cutoff, "kappa_sg": self.kappa_sg, "threads": self.threads}
@@ -233,47 +205,6 @@ class SquareGradientComputation:
     def __call__(self, state):
         positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
         return self.energy_and_forces(positions, _box_lengths(state), state.getParameters()[CW])
-
-    def _cells(self, box):
-        if np.any(self.cutoff >= 0.5 * box):
-            raise ValueError(
-                f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
-                "use more particles or a smaller n_neighbors"
-            )
-        grid = tuple(int(length * CELLS_PER_CUTOFF / self.cutoff) for length in box)
-        if grid != self._grid:
-            axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
-            run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
-            self._grid, self._stencil = grid, (run_start, runs, by_rounding)
-        return np.array(grid, dtype=np.int64)
-
-    def _pairs(self, sorted_positions, cell_start, box, n_cells):
-        """fast_force's pass 1 with ``g = 1``: kernel sums and a cache of each pair's d = r_i - r_j."""
-        n = len(sorted_positions[0])
-        chunks = self._n_chunks
-        chunk_cells = np.searchsorted(cell_start, np.linspace(0, n, chunks + 1)[1:-1])
-        chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
-        ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
-        wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
-        if self._pair_j.shape[1] < wanted:
-            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
-            self._pair_d = np.empty((chunks, wanted, 3))
-        nsum = np.empty((chunks, n))
-        pair_first = np.empty(n, dtype=np.int64)
-        pair_last = np.empty(n, dtype=np.int64)
-        pair_count = np.zeros(chunks, dtype=np.int64)
-        while True:
-            _density_pass(
-                *sorted_positions, box, n_cells, cell_start, *self._stencil,
-                chunk_cells, self.cutoff**2, self._w, (1.0,), 0.0,
-                nsum, pair_first, pair_last, self._pair_j, self._pair_d, pair_count,
-            )  # fmt: skip
-            needed = int(pair_count.max())
-            if needed <= self._pair_j.shape[1]:
-                break
-            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
-            self._pair_d = np.empty((chunks, int(1.2 * needed), 3))
-        return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last
 
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """A_SG [kJ/mol] and its forces (N, 3) [kJ/mol/nm] for ``positions`` [nm] in an orthorhombic box [nm]."""
@@ -289,17 +220,18 @@ class SquareGradientComputation:
             numba.set_num_threads(self.threads)
         try:
             xs, ys, zs, order, cell_start = _sort_into_cells(positions, box, n_cells)
-            nsum, chunk_first, pair_first, pair_last = self._pairs((xs, ys, zs), cell_start, box, n_cells)
+            # Pass 1 with g = 1: the cache holds each pair's d = r_i - r_j.
+            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells, (1.0,), 0.0)
             n = cw * (nsum + self._self_value)
             grads = np.empty((self._n_chunks, len(n), 3))
-            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_d, self._g, grads)
+            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._g, grads)
             grad = cw * grads.sum(axis=0)  # fixed order over chunks
             square = np.einsum("ka,ka->k", grad, grad)
             energy = 0.5 * self.kappa_sg * float(np.sum(square / n))
             dadg = np.ascontiguousarray(self.kappa_sg * grad / n[:, None])
             dadn = -0.5 * self.kappa_sg * square / n**2
             forces = np.empty((self._n_chunks, len(n), 3))
-            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_d, self._g, self._t, float(cw), dadg, dadn, forces)
+            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._g, self._t, float(cw), dadg, dadn, forces)
             forces = _unsort_forces(forces, order)
         finally:
             numba.set_num_threads(previous)
