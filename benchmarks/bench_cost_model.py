@@ -26,7 +26,7 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
-from openmm_kernelbd.cost_model import fit, write_fit
+from openmm_kernelbd.workflows.cost_model import fit, write_fit
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

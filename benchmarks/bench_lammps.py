@@ -30,7 +30,7 @@ Then, per N and Nc, on the same random configuration at the reference density
   skin 3 Angstrom rebuilt every 10 steps (``neigh_modify every 10 delay 0 check no``):
   median of the ``Loop time`` of repeated ``run k`` commands after a warm-up run.
 
-The table writer is ``openmm_kernelbd.lammps`` (``write_setfl``). LAMMPS is the
+The table writer is ``openmm_kernelbd.export.lammps`` (``write_setfl``). LAMMPS is the
 package's optional ``lammps`` extra (``pip install -e '.[lammps]'``); without it
 the script makes its own virtual environment ``benchmarks/.venv-lammps``
 (git-ignored through a ``.gitignore`` inside it)::
@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_kernelbd import lammps as lammps_input
+from openmm_kernelbd.export import lammps as lammps_input
 
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".venv-lammps"
@@ -70,7 +70,7 @@ ANGSTROM_PER_NM = 10.0
 SKIN_ANGSTROM = 3.0
 NEIGH_EVERY = 10
 
-#: setfl grid (openmm_kernelbd.lammps): Nr points for w(r) on [0, rc], Nrho points for F on
+#: setfl grid (openmm_kernelbd.export.lammps): Nr points for w(r) on [0, rc], Nrho points for F on
 #: [0, RHO_MAX_FACTOR nr]: with these the LAMMPS energy matches the numba backend to 2e-13 - 1.4e-12
 #: relative and the forces to <= 7e-8 of the largest force (docs/benchmarks/lammps.md);
 #: even Nr = 100, Nrho = 200 gives 6e-8 in energy and 4e-5 in force at N = 500, Nc = 32.
@@ -113,7 +113,7 @@ def lammps_version(lmp: Path) -> str:
     return match.group(1).strip() if match else "unknown"
 
 
-# -- the model as LAMMPS input (the table writer lives in openmm_kernelbd.lammps) ----------
+# -- the model as LAMMPS input (the table writer lives in openmm_kernelbd.export.lammps) ----------
 setfl_tables = lammps_input.setfl_tables
 write_setfl = lammps_input.write_setfl
 

@@ -4,7 +4,7 @@ The Table 1 HDPE melt (Nm = 32, kt_rm = 1, 450 K) at the reference density,
 NVT, Nc as given, the same start for every code; dt = 0.1 of the
 linear-stability estimate, from the lattice start (a random start's close pairs
 would time the first steps' large forces, not the melt). The LAMMPS input is
-exactly what ``openmm_kernelbd.lammps.write_lammps`` writes for that Simulation
+exactly what ``openmm_kernelbd.export.lammps.write_lammps`` writes for that Simulation
 (fix brownian, neighbour list checked every step, 2 A skin), with the
 dump and thermo output pushed past the run. Per (N, code, ranks or threads) a
 repeat is
@@ -37,7 +37,9 @@ from pathlib import Path
 
 import openmm.unit as u
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, lammps
+from openmm_kernelbd import BrownianDynamics, KernelBDModel
+
+from openmm_kernelbd.export import lammps
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

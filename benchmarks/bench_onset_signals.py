@@ -19,7 +19,7 @@ import openmm.unit as unit
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.box import state_edges
 from openmm_kernelbd.density import kernel_densities
-from openmm_kernelbd.onset import amplification, band_power, band_wavevectors, density_modes, force_stiffness
+from openmm_kernelbd.stability.onset import amplification, band_power, band_wavevectors, density_modes, force_stiffness
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

@@ -30,7 +30,7 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
-from openmm_kernelbd.measure import npt_compressibility, nvt_pressure_slope
+from openmm_kernelbd.workflows.measure import npt_compressibility, nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

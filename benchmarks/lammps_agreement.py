@@ -18,7 +18,9 @@ import tempfile
 import numpy as np
 import openmm.unit as u
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, lammps
+from openmm_kernelbd import BrownianDynamics, KernelBDModel
+
+from openmm_kernelbd.export import lammps
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 

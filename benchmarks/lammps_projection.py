@@ -33,7 +33,9 @@ from pathlib import Path
 
 import openmm.unit as u
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, lammps
+from openmm_kernelbd import BrownianDynamics, KernelBDModel
+
+from openmm_kernelbd.export import lammps
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.measure import nvt_pressure_slope
+from openmm_kernelbd.workflows.measure import nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import water
 from openmm_kernelbd.stability import critical_timestep

@@ -16,7 +16,7 @@ integrator (Euler-Maruyama or Leimkuhler-Matthews):
   C_zeta dt, so the calibrated cost is the raw one over C_zeta.
 
 Every point is recorded in scan.jsonl as it finishes (a killed run resumes). Writes
-chart.csv (what ``openmm_kernelbd.advisor`` reads), chart.md and accuracy_speed.png:
+chart.csv (what ``openmm_kernelbd.workflows.advisor`` reads), chart.md and accuracy_speed.png:
 worst |ratio - 1| against cost with error bars on both axes, raw and calibrated, and
 the Pareto front (a point is off it only when another is cheaper and more accurate by
 more than the errors).
@@ -35,11 +35,11 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, units
-from openmm_kernelbd.advisor import CHART_FIELDS, cost, pareto_front, worst_error
-from openmm_kernelbd.cost_model import CostModel
-from openmm_kernelbd.measure import nvt_pressure_slope
+from openmm_kernelbd.workflows.advisor import CHART_FIELDS, cost, pareto_front, worst_error
+from openmm_kernelbd.workflows.cost_model import CostModel
+from openmm_kernelbd.workflows.measure import nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scan import run_scan
+from openmm_kernelbd.workflows.scan import run_scan
 from openmm_kernelbd.scenes import scene as named_scene
 from openmm_kernelbd.stability import critical_timestep
 

@@ -60,10 +60,10 @@ from openmm_kernelbd.analysis import block_average  # noqa: E402
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, random_walk_positions, spring_constant, strand_bond_length  # noqa: E402
 from openmm_kernelbd.density import kernel_densities  # noqa: E402
 from openmm_kernelbd.forces.chi import chi_virial  # noqa: E402
-from openmm_kernelbd.guard import StabilityGuard  # noqa: E402
+from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.pressure import virial_pressure  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
-from openmm_kernelbd.runner import run  # noqa: E402
+from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 

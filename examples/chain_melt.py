@@ -39,12 +39,16 @@ import mdtraj  # noqa: E402
 import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, polymer_analysis, rouse, units  # noqa: E402
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, units  # noqa: E402
+
+from openmm_kernelbd.analysis import polymers as polymer_analysis
+
+from openmm_kernelbd.analysis import rouse
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, random_walk_positions, strand_bond_length  # noqa: E402
-from openmm_kernelbd.measure import analyse_run, measure_run  # noqa: E402
+from openmm_kernelbd.workflows.measure import analyse_run, measure_run  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
-from openmm_kernelbd.guard import StabilityGuard  # noqa: E402
+from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 
 MODES = (1, 2, 3, 4, 5)

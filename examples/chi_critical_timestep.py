@@ -28,7 +28,7 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import KernelBDModel
-from openmm_kernelbd.critical_step import measure_critical_timestep
+from openmm_kernelbd.workflows.critical_step import measure_critical_timestep
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 

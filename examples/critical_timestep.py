@@ -36,16 +36,16 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.bias import predicted_onset
+from openmm_kernelbd.stability.bias import predicted_onset
 from openmm_kernelbd.box import state_edges
-from openmm_kernelbd.critical_step import measure_critical_timestep
+from openmm_kernelbd.workflows.critical_step import measure_critical_timestep
 from openmm_kernelbd.density import kernel_densities
-from openmm_kernelbd.guard import SimulationBlowUp, StabilityGuard
+from openmm_kernelbd.stability.guard import SimulationBlowUp, StabilityGuard
 from openmm_kernelbd.kernels import cutoff_from_neighbors
-from openmm_kernelbd.onset import amplification, band_power, band_wavevectors, density_modes
+from openmm_kernelbd.stability.onset import amplification, band_power, band_wavevectors, density_modes
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.runner import run
-from openmm_kernelbd.scan import run_scan
+from openmm_kernelbd.running.runner import run
+from openmm_kernelbd.workflows.scan import run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
 

@@ -3,7 +3,7 @@
 For each case and fraction f of the linear-stability estimate, one NVT run
 from a lattice; the energy per particle and the mean and variance of the
 kernel density over the run's second half are compared with the RPA mode sum
-of ``openmm_kernelbd.bias.sampling_bias`` (same N, same box).
+of ``openmm_kernelbd.stability.bias.sampling_bias`` (same N, same box).
 
     nice -n 19 python examples/euler_bias.py --out docs/critical_timestep   # committed results (bias.md)
     python examples/euler_bias.py --quick --out /tmp/euler_bias             # smoke run
@@ -23,10 +23,10 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
-from openmm_kernelbd.bias import sampling_bias
+from openmm_kernelbd.stability.bias import sampling_bias
 from openmm_kernelbd.density import kernel_densities
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scan import run_scan
+from openmm_kernelbd.workflows.scan import run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
 
@@ -94,7 +94,7 @@ def main(argv=None) -> None:
              f"Command: `nice -n 19 python examples/euler_bias.py {argv_text}`  ",
              f"Machine: {describe_machine()}; platform CPU, numba backend, 1 thread. HDPE melt (Table 1), NVT from a lattice, "
              f"{args.steps} steps, averages over the second half (every 20 steps); errors are 8-block standard errors. "
-             "Prediction: `openmm_kernelbd.bias.sampling_bias` (same N and box).", "",
+             "Prediction: `openmm_kernelbd.stability.bias.sampling_bias` (same N and box).", "",
              "| Nm | kt_rm | Nc | N | scheme | dt / estimate | E/N [kT] measured | predicted | dt->0 predicted "
              "| Var n_i measured [nm^-6] | predicted | dt->0 predicted |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]

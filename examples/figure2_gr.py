@@ -38,7 +38,7 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes
-from openmm_kernelbd.measure import measure_run, read_state
+from openmm_kernelbd.workflows.measure import measure_run, read_state
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
 

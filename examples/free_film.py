@@ -75,12 +75,12 @@ from scipy.optimize import brentq, curve_fit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, initial_positions  # noqa: E402
 from openmm_kernelbd.analysis import block_average  # noqa: E402
-from openmm_kernelbd.critical_step import measure_critical_timestep  # noqa: E402
+from openmm_kernelbd.workflows.critical_step import measure_critical_timestep  # noqa: E402
 from openmm_kernelbd.pressure import virial_pressure  # noqa: E402
-from openmm_kernelbd.runner import run  # noqa: E402
+from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT, kernel_density_gradients, square_gradient_virial  # noqa: E402
-from openmm_kernelbd.guard import StabilityGuard  # noqa: E402
+from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 from openmm_kernelbd import units  # noqa: E402
 

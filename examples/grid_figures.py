@@ -40,9 +40,9 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.measure import measure_run, nvt_pressure_slope
+from openmm_kernelbd.workflows.measure import measure_run, nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scan import run_scan
+from openmm_kernelbd.workflows.scan import run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

@@ -33,7 +33,7 @@ import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.measure import measure_run
+from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

@@ -37,9 +37,9 @@ import numpy as np
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes, units
-from openmm_kernelbd.calibration import calibrate
-from openmm_kernelbd.guard import SimulationBlowUp
-from openmm_kernelbd.measure import measure_run
+from openmm_kernelbd.workflows.calibration import calibrate
+from openmm_kernelbd.stability.guard import SimulationBlowUp
+from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
 

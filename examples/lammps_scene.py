@@ -28,8 +28,10 @@ import mdtraj
 import numpy as np
 import openmm.unit as u
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, lammps, units
-from openmm_kernelbd.measure import measure_run
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, units
+
+from openmm_kernelbd.export import lammps
+from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

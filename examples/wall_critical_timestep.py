@@ -25,9 +25,9 @@ import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, initial_positions
 from openmm_kernelbd.forces.wall import FlatWall
-from openmm_kernelbd.guard import SimulationBlowUp, StabilityGuard
+from openmm_kernelbd.stability.guard import SimulationBlowUp, StabilityGuard
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.runner import run
+from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

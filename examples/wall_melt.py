@@ -60,9 +60,9 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel, initial_positions  
 from openmm_kernelbd.analysis import block_average  # noqa: E402
 from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT  # noqa: E402
 from openmm_kernelbd.forces.wall import FlatWall, overlap, surface_distance  # noqa: E402
-from openmm_kernelbd.guard import StabilityGuard  # noqa: E402
+from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
-from openmm_kernelbd.runner import run  # noqa: E402
+from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 

@@ -25,7 +25,7 @@ import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
-from openmm_kernelbd.measure import measure_run, sample_pressure  # noqa: E402
+from openmm_kernelbd.workflows.measure import measure_run, sample_pressure  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

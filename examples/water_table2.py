@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, scenes, units  # noqa: E402
-from openmm_kernelbd.calibration import calibrate  # noqa: E402
+from openmm_kernelbd.workflows.calibration import calibrate  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import TABLE_2  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402

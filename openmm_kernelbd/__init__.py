@@ -2,7 +2,8 @@
 
 The scheme of Sgouros & Theodorou, J. Phys. Chem. B 128, 6907 (2024): each
 particle's density is a kernel sum over its neighbours, and an equation of
-state turns that density into a free energy. See README.md.
+state turns that density into a free energy. See README.md for the map of the
+package and docs/theory.md for the equations.
 """
 
 from .eos import EquationOfState, Helfand, SanchezLacombe
@@ -10,6 +11,9 @@ from .fluid import Fluid
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .model import BrownianDynamics, KernelBDModel, initial_positions
 from .reduced import ReducedUnits
+from .running.runner import run
+from .scenes import scene
+from .stability import SimulationBlowUp, StabilityGuard, TimestepWarning, critical_timestep
 
 __all__ = [
     "BrownianDynamics",
@@ -21,9 +25,15 @@ __all__ = [
     "PolynomialKernel",
     "ReducedUnits",
     "SanchezLacombe",
+    "SimulationBlowUp",
+    "StabilityGuard",
+    "TimestepWarning",
+    "critical_timestep",
     "cutoff_from_neighbors",
     "initial_positions",
     "neighbors_from_cutoff",
+    "run",
+    "scene",
 ]
 
 __version__ = "0.1.0"

@@ -25,10 +25,10 @@ import openmm.unit as u
 from . import scenes
 from .integrators import INTEGRATORS
 from .model import BrownianDynamics, KernelBDModel
-from .guard import SimulationBlowUp
-from .stability import critical_timestep
-from .advisor import Request, advise
-from .measure import measure_run
+from .stability.guard import SimulationBlowUp
+from .stability.estimate import critical_timestep
+from .workflows.advisor import Request, advise
+from .workflows.measure import measure_run
 
 #: What ``kernelbd run`` writes to its output folder.
 OUTPUTS = ("state.csv", "trajectory.dcd", "topology.pdb", "summary.png", "summary.txt")

@@ -23,7 +23,7 @@ from .fluid import Fluid
 from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .reduced import ReducedUnits
-from .stability import warn_near_critical
+from .stability.estimate import warn_near_critical
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from pathlib import Path
 import openmm.unit as u
 import pytest
 
-from openmm_kernelbd.advisor import DEFAULT_CHART, Request, advise, cost, pareto_front, read_chart, worst_error
+from openmm_kernelbd.workflows.advisor import DEFAULT_CHART, Request, advise, cost, pareto_front, read_chart, worst_error
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, scenes

@@ -302,7 +302,7 @@ def test_rdf_chunks_give_the_same_answer(monkeypatch):
     trajectory = make_trajectory(xyz, 2.0, np.arange(6))
     trajectory.unitcell_lengths[3:] = 2.2  # volumes differ between chunks
     _, whole = analysis.radial_distribution(trajectory, 1.0, 10)
-    monkeypatch.setattr(analysis, "RDF_MAX_DISTANCES_PER_CHUNK", 2 * 50 * 49 // 2)
+    monkeypatch.setattr(analysis.structure, "RDF_MAX_DISTANCES_PER_CHUNK", 2 * 50 * 49 // 2)
     _, chunked = analysis.radial_distribution(trajectory, 1.0, 10)
     np.testing.assert_allclose(chunked, whole, rtol=EXACT)
 

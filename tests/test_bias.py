@@ -1,4 +1,4 @@
-"""The RPA prediction of a finite step's sampling bias (openmm_kernelbd.bias)."""
+"""The RPA prediction of a finite step's sampling bias (openmm_kernelbd.stability.bias)."""
 
 import math
 
@@ -7,7 +7,7 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
-from openmm_kernelbd.bias import sampling_bias, stationary_structure_factor
+from openmm_kernelbd.stability.bias import sampling_bias, stationary_structure_factor
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

@@ -5,7 +5,7 @@ import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.analysis import Estimate
-from openmm_kernelbd.calibration import _next_cw, calibrate, replace_dynamics
+from openmm_kernelbd.workflows.calibration import _next_cw, calibrate, replace_dynamics
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 

@@ -207,8 +207,8 @@ def test_bond_bound_adds_to_the_kernel_bound():
 def test_guard_catches_a_step_past_the_bond_bound():
     # A soft EoS (kt_rm = 10) and short springs (b = 0.7 nm): the springs' bound
     # (0.175 ns) is 6.8x below the kernel's (1.19 ns), so only the springs go unstable.
-    from openmm_kernelbd.runner import run
-    from openmm_kernelbd.guard import SimulationBlowUp, StabilityGuard
+    from openmm_kernelbd.running.runner import run
+    from openmm_kernelbd.stability.guard import SimulationBlowUp, StabilityGuard
     from openmm_kernelbd.stability import critical_timestep
 
     model, scene = melt_model(nc=32, kt_rm=10.0)

@@ -17,10 +17,10 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, cli
-from openmm_kernelbd.checkpoint import dcd_layout, load_checkpoint, save_checkpoint, truncate_csv, truncate_dcd
-from openmm_kernelbd.runner import run
+from openmm_kernelbd.running.checkpoint import dcd_layout, load_checkpoint, save_checkpoint, truncate_csv, truncate_dcd
+from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.guard import StabilityGuard
+from openmm_kernelbd.stability.guard import StabilityGuard
 
 KILL_AT_STEP = Path(__file__).with_name("kill_at_step.py")
 #: 2S = 300 steps, the checkpoint at S = 150 (a multiple of the barostat interval 25), killed at 230.
@@ -90,7 +90,7 @@ def _small_simulation(pressure=None):
 def test_run_saves_checkpoints_on_multiples_of_the_interval_and_at_the_end(tmp_path, monkeypatch):
     model, dynamics, simulation = _small_simulation()
     saved = []
-    monkeypatch.setattr("openmm_kernelbd.runner.save_checkpoint", lambda sim, path: saved.append(sim.currentStep))
+    monkeypatch.setattr("openmm_kernelbd.running.runner.save_checkpoint", lambda sim, path: saved.append(sim.currentStep))
     run(simulation, 47, StabilityGuard(model, dynamics, interval=7), progress=False, checkpoint=tmp_path / "c.chk", checkpoint_interval=20)
     assert saved == [20, 40, 47]
     with pytest.raises(ValueError, match="both"):

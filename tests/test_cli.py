@@ -7,9 +7,9 @@ import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.cli import main
-from openmm_kernelbd.reporters import COLUMNS, KernelStateReporter
+from openmm_kernelbd.running.reporters import COLUMNS, KernelStateReporter
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.measure import read_state
+from openmm_kernelbd.workflows.measure import read_state
 from reference import KG_M3, densities
 
 

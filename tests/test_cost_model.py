@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_kernelbd.cost_model import DEFAULT_FIT, CostModel, fit, write_fit
+from openmm_kernelbd.workflows.cost_model import DEFAULT_FIT, CostModel, fit, write_fit
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,13 +8,13 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.calibration import (
+from openmm_kernelbd.workflows.calibration import (
     COMPRESSIBILITY_TOLERANCE, DENSITY_TOLERANCE, MAX_LOG_STEP, MIN_COMPRESSIBILITY_RESPONSE, PRIOR_JACOBIAN, calibrate,
     joint_step, measured_jacobian, retarget_eos,
 )
 from openmm_kernelbd.eos import Helfand, SanchezLacombe
 from openmm_kernelbd.fluid import Fluid
-from openmm_kernelbd.measure import nvt_pressure_slope
+from openmm_kernelbd.workflows.measure import nvt_pressure_slope
 from openmm_kernelbd.scenes import hdpe_melt, polymer, water
 from openmm_kernelbd.stability import critical_timestep
 

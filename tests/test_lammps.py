@@ -13,7 +13,9 @@ import openmm
 import openmm.unit as u
 import pytest
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, lammps
+from openmm_kernelbd import BrownianDynamics, KernelBDModel
+
+from openmm_kernelbd.export import lammps
 from openmm_kernelbd.scenes import hdpe_melt
 
 HAVE_LAMMPS = lammps.lammps_executable() is not None and lammps.mpirun_executable() is not None

@@ -10,7 +10,7 @@ from scipy import stats
 
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.analysis import Estimate
-from openmm_kernelbd.measure import measure_compressibility, nvt_pressure_slope
+from openmm_kernelbd.workflows.measure import measure_compressibility, nvt_pressure_slope
 from openmm_kernelbd.stability import critical_timestep
 
 # A cheap, strongly non-ideal case: kt_r = 0.05, Nc = 64, 200 particles (box 2.4 rc),
@@ -73,7 +73,7 @@ def test_bad_arguments_raise():
 
 
 def test_estimate_propagation():
-    from openmm_kernelbd.measure import PressureSlope
+    from openmm_kernelbd.workflows.measure import PressureSlope
 
     slope = PressureSlope(1.0, (0.98, 1.02), (Estimate(1.0, 0.03), Estimate(5.0, 0.04)), kappa_eos=0.01, target_pressure=3.0, cpu_seconds=0.0)
     assert slope.slope.value == pytest.approx(100.0) and slope.slope.error == pytest.approx(0.05 / 0.04)
@@ -92,7 +92,7 @@ def test_importing_measure_leaves_the_matplotlib_backend_alone():
     import subprocess
     import sys
 
-    code = "import matplotlib; import openmm_kernelbd.measure, openmm_kernelbd.cli; print(matplotlib.get_backend())"
+    code = "import matplotlib; import openmm_kernelbd.workflows.measure, openmm_kernelbd.cli; print(matplotlib.get_backend())"
     env = {**__import__("os").environ, "MPLBACKEND": "svg"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
     assert out.strip().lower() == "svg"

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 
 from openmm_kernelbd import LUCY
-from openmm_kernelbd.onset import (
+from openmm_kernelbd.stability.onset import (
     amplification,
     band_power,
     band_wavevectors,

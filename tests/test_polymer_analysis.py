@@ -13,7 +13,9 @@ import numpy as np
 import openmm.app as app
 import pytest
 
-from openmm_kernelbd import polymer_analysis, rouse
+from openmm_kernelbd.analysis import polymers as polymer_analysis
+
+from openmm_kernelbd.analysis import rouse
 from openmm_kernelbd.chains import add_chain_topology
 
 N_BEADS = 10

@@ -8,7 +8,7 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
-from openmm_kernelbd.measure import sample_pressure
+from openmm_kernelbd.workflows.measure import sample_pressure
 from openmm_kernelbd.pressure import pressure_by_volume_scaling, virial_pressure
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep

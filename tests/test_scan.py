@@ -1,4 +1,4 @@
-"""Tests of openmm_kernelbd.scan: a two-point scan through local processes, a thread
+"""Tests of openmm_kernelbd.workflows.scan: a two-point scan through local processes, a thread
 pool and a local dask.distributed cluster; resuming; failed points; the file format.
 
 The scan functions live in tests/scan_functions.py so that worker processes can import
@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 import scan_functions as sf
-from openmm_kernelbd.scan import ScanWarning, run_scan
+from openmm_kernelbd.workflows.scan import ScanWarning, run_scan
 
 TWO_POINTS = [{"x": 2}, {"x": 3}]
 

@@ -8,10 +8,11 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import LUCY, BrownianDynamics, Fluid, KernelBDModel, SanchezLacombe
-from openmm_kernelbd.runner import run
+from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.guard import SimulationBlowUp, StabilityGuard
-from openmm_kernelbd.stability import TimestepWarning, critical_timestep, kernel_stiffness, measure_critical_timestep
+from openmm_kernelbd.stability.guard import SimulationBlowUp, StabilityGuard
+from openmm_kernelbd.stability import TimestepWarning, critical_timestep, kernel_stiffness
+from openmm_kernelbd.workflows.critical_step import measure_critical_timestep
 
 # The guard is tested on a small fast case: 500 HDPE particles, Nc = 64 (Nm = 32, kt_rm = 1).
 N_SMALL, NC_SMALL = 500, 64

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import box as boxes
+from .. import box as boxes
 from .onset import kernel_transform
 
 #: Wave numbers summed, q = k rc up to this (w^ has fallen to ~1e-4 of w^(0)).
@@ -140,7 +140,7 @@ def sampling_bias(model, dynamics, n_particles: int, box_length=None, number_den
         if dynamics.pressure is None:
             number_density = fluid.reference_number_density
         else:
-            from . import units
+            from .. import units
 
             number_density = fluid.equilibrium_number_density(units.pressure(dynamics.pressure))
     edges = np.full(3, (n_particles / number_density) ** (1.0 / 3.0)) if box_length is None else boxes.edges(box_length)

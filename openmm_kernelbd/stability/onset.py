@@ -53,7 +53,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import gammainccinv
 
-from .kernels import PolynomialKernel
+from ..kernels import PolynomialKernel
 
 #: The band spans the wave numbers where the EoS stiffness q^2 w^(q)^2, or the
 #: square-gradient one q^4 w^(q)^2, is at least this fraction of its maximum

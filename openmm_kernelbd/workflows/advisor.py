@@ -32,9 +32,9 @@ from pathlib import Path
 
 import openmm.unit as u
 
-from .analysis import Estimate
-from .model import BrownianDynamics, KernelBDModel
-from .stability import critical_timestep
+from ..analysis import Estimate
+from ..model import BrownianDynamics, KernelBDModel
+from ..stability.estimate import critical_timestep
 
 #: The columns of a chart file.
 CHART_FIELDS = (
@@ -45,7 +45,7 @@ CHART_FIELDS = (
     "cost_particles", "ms_per_step", "ms_per_step_err", "cost", "cost_err", "cost_cal", "cost_cal_err",
 )
 #: The chart measured by examples/accuracy_speed.py (a copy of docs/accuracy_speed/chart.csv).
-DEFAULT_CHART = Path(__file__).parent / "data" / "chart.csv"
+DEFAULT_CHART = Path(__file__).parent.parent / "data" / "chart.csv"
 _QUANTITIES = ("density", "compressibility", "diffusion")
 #: Time steps above this fraction of the predicted dt_crit get a stability note.
 CAUTIOUS_FRACTION = 0.6

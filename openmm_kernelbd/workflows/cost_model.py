@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import Estimate
+from ..analysis import Estimate
 
 #: The fitted coefficients shipped with the package.
-DEFAULT_FIT = Path(__file__).parent / "data" / "cost_model.csv"
+DEFAULT_FIT = Path(__file__).parent.parent / "data" / "cost_model.csv"
 FIT_FIELDS = ("backend", "integrator", "threads", "a_ms", "b_ms", "c_ms", "relative_scatter", "points")
 
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 import openmm.unit as u
 
-from . import units
-from .box import state_edges
-from .density import kernel_densities
-from .forces import CW
+from .. import units
+from ..box import state_edges
+from ..density import kernel_densities
+from ..forces import CW
 
 COLUMNS = (
     "step",

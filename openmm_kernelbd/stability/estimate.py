@@ -1,10 +1,8 @@
 """Stability of the explicit Euler scheme: estimates of the largest stable time step.
 
 Pure functions of the model; nothing here runs a simulation. The run-time
-guard is ``guard.StabilityGuard``; measuring the critical step by bisection is
-a workflow, ``critical_step`` (``blows_up`` and ``measure_critical_timestep``
-stay importable from here, resolved on first use so that this module imports
-nothing that runs).
+guard is ``stability.guard.StabilityGuard``; measuring the critical step by
+bisection is a workflow, ``workflows.critical_step``.
 
 The estimate is the linear-stability bound derived in MODEL.md section 5 (not
 the paper's lost fit): the stiffest density mode of wave number k has
@@ -42,8 +40,8 @@ from functools import lru_cache
 import numpy as np
 import openmm.unit as u
 
-from . import units
-from .kernels import PolynomialKernel
+from .. import units
+from ..kernels import PolynomialKernel
 from .onset import kernel_transform
 
 
@@ -69,7 +67,7 @@ def bond_stiffness(bond_length: float, kT: float) -> float:
 
 def wall_stiffness(model) -> float:
     """Largest per-particle stiffness of the model's wall [kJ/mol/nm^2]: ``k_w + |affinity| kT max|W''|/rc^2``."""
-    from .forces.wall import overlap_polynomial
+    from ..forces.wall import overlap_polynomial
 
     x = np.linspace(0.0, 1.0, 1001)
     curvature = float(np.max(np.abs(overlap_polynomial(model.kernel).deriv(2)(x))))
@@ -142,18 +140,9 @@ def warn_near_critical(model, dynamics, fraction: float = WARN_FRACTION, *, bond
         warnings.warn(
             f"the time step {dynamics.dt:.4g} ps is {dynamics.dt / estimate:.3g} x the linear-stability estimate "
             f"{estimate:.4g} ps of the largest stable step (above {fraction:g} x): expect a biased sampling "
-            f"(stationary energy and density variance inflated, openmm_kernelbd.bias) or a blow-up, which "
+            f"(stationary energy and density variance inflated, openmm_kernelbd.stability.bias) or a blow-up, which "
             f"guard.StabilityGuard stops",
             TimestepWarning,
             stacklevel=3,
         )
 
-
-def __getattr__(name):
-    # The bisection workflow runs simulations, so it lives in critical_step;
-    # its public names stay importable from here without an import cycle.
-    if name in ("blows_up", "measure_critical_timestep"):
-        from . import critical_step
-
-        return getattr(critical_step, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,10 +13,10 @@ import warnings
 
 import openmm.unit as u
 
-from .guard import SimulationBlowUp, StabilityGuard
-from .model import BrownianDynamics
-from .runner import run
-from .stability import TimestepWarning, critical_timestep
+from ..stability.guard import SimulationBlowUp, StabilityGuard
+from ..model import BrownianDynamics
+from ..running.runner import run
+from ..stability.estimate import TimestepWarning, critical_timestep
 
 
 def blows_up(model, dynamics, n_particles: int, n_steps: int, *, seed: int = 1, platform: str = "CPU",

@@ -29,13 +29,13 @@ from pathlib import Path
 import numpy as np
 import openmm.unit as u
 
-from . import units
-from .analysis import Estimate
-from .eos import EquationOfState, Helfand, SanchezLacombe
-from .fluid import Fluid
-from .forces import CW
+from .. import units
+from ..analysis import Estimate
+from ..eos import EquationOfState, Helfand, SanchezLacombe
+from ..fluid import Fluid
+from ..forces import CW
 from .measure import Measurement, measure_run
-from .model import BrownianDynamics, KernelBDModel
+from ..model import BrownianDynamics, KernelBDModel
 
 
 @dataclass(frozen=True)
@@ -337,7 +337,7 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
                        max_iterations, restore_diffusion, seed, platform, platform_properties, progress,
                        report_interval, frame_interval):
     from .measure import nvt_pressure_slope
-    from .stability import critical_timestep
+    from ..stability.estimate import critical_timestep
 
     fluid = model.fluid
     pressure = units.pressure(dynamics.pressure)

@@ -24,7 +24,7 @@ import openmm.unit as u
 from tqdm.auto import tqdm
 
 from .checkpoint import save_checkpoint
-from .guard import SimulationBlowUp, StabilityGuard
+from ..stability.guard import SimulationBlowUp, StabilityGuard
 
 
 def _state(simulation, forces: bool = True):

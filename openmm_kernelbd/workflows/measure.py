@@ -27,13 +27,15 @@ import openmm.app as app
 import openmm.unit as u
 from tqdm.auto import tqdm
 
-from . import analysis, units
-from .analysis import Estimate
-from .checkpoint import resume as resume_from
-from .guard import SimulationBlowUp, StabilityGuard
-from .pressure import pressure_by_volume_scaling, virial_pressure
-from .reporters import KernelStateReporter
-from .runner import run
+from .. import analysis
+
+from .. import units
+from ..analysis import Estimate
+from ..running.checkpoint import resume as resume_from
+from ..stability.guard import SimulationBlowUp, StabilityGuard
+from ..pressure import pressure_by_volume_scaling, virial_pressure
+from ..running.reporters import KernelStateReporter
+from ..running.runner import run
 
 #: The checkpoint file of a run folder (``measure_run(..., checkpoint_interval=k)``).
 CHECKPOINT = "checkpoint.chk"

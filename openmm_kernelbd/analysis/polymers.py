@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from . import analysis
-from .analysis import Estimate
+from . import transport
+from .statistics import Estimate
 
 #: The relaxation time is fitted to ln C(t) = -t/tau over the lags before the
 #: normalised autocorrelation C first drops below exp(-FIT_DECAY): two decay
@@ -129,9 +129,9 @@ def rouse_relaxation_times(trajectory, timestep_ps: float, modes) -> list[Estima
 
 def chain_center_of_mass_msd(trajectory, timestep_ps: float):
     """MSD of the chain centres over chains and time origins: ``(lag_times [ps], msd [nm^2])``."""
-    return analysis.mean_squared_displacement(compute_center_of_mass(trajectory), timestep_ps)
+    return transport.mean_squared_displacement(compute_center_of_mass(trajectory), timestep_ps)
 
 
 def chain_diffusion(trajectory, timestep_ps: float, **fit) -> Estimate:
     """Centre-of-mass diffusion coefficient [nm^2/ps], ``analysis.self_diffusion`` on the chain centres."""
-    return analysis.self_diffusion(compute_center_of_mass(trajectory), timestep_ps, **fit)
+    return transport.self_diffusion(compute_center_of_mass(trajectory), timestep_ps, **fit)

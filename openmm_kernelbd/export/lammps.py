@@ -57,8 +57,8 @@ import numpy as np
 import openmm
 import openmm.unit as u
 
-from . import units
-from .forces import CW
+from .. import units
+from ..forces import CW
 
 KJ_PER_KCAL = 4.184  # LAMMPS units real: kcal/mol (thermochemical calorie)
 ANGSTROM_PER_NM = 10.0
@@ -296,7 +296,7 @@ def lammps_friction(dynamics) -> float:
 
 
 INPUT_TEMPLATE = """\
-# openmm_kernelbd.lammps.write_lammps: {model}
+# openmm_kernelbd.export.lammps.write_lammps: {model}
 # {ensemble}; fix brownian (Euler-Maruyama, Gaussian noise), dt = {dt_ps!r} ps, zeta = {zeta!r} Da/ps, T = {kelvin!r} K
 #   lmp -in in.kernelbd -var steps N -var seed S          (N = 0: energy and forces only)
 #   mpirun -np P lmp -in in.kernelbd -var steps N -var seed S
@@ -346,7 +346,7 @@ def write_lammps(simulation, model, dynamics, folder, *, frame_interval: int = 1
     pressure is set, the Berendsen barostat. Returns the written paths and
     the table's interpolation errors (``table_errors``).
     """
-    from .model import BrownianDynamics
+    from ..model import BrownianDynamics
 
     if not isinstance(dynamics, BrownianDynamics):
         raise TypeError(f"dynamics must be a BrownianDynamics, got {dynamics!r}")

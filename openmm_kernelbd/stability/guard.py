@@ -16,10 +16,10 @@ from collections import deque
 import numpy as np
 import openmm.unit as u
 
-from .box import state_edges
-from .density import kernel_densities
+from ..box import state_edges
+from ..density import kernel_densities
 from .onset import DEEP_AMPLIFICATION, band_power, drift_amplification, overshoot_threshold, stiff_band
-from .stability import critical_timestep
+from .estimate import critical_timestep
 
 
 class SimulationBlowUp(RuntimeError):
