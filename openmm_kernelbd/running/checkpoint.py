@@ -1,10 +1,20 @@
-"""Checkpoints that survive a kill, and resuming a run's output files from one.
+"""Checkpoints that survive a kill, verify before they are used, and resuming a run's files from one.
 
 ``save_checkpoint`` writes ``Simulation.saveCheckpoint`` (positions, box,
-step count, and the integrator's and barostat's random-number state) to a
-temporary file in the same folder, syncs it and renames it over the old one,
-so a run killed at any moment leaves either the old or the new checkpoint,
-never a half-written one.
+step count, and the integrator's and barostat's random-number state) and,
+beside it, a small manifest (``CHECKPOINT.json``: its step, size, SHA-256
+checksum and a record of the Simulation that wrote it). Both go to temporary
+files in the same folder, are synced, read back and checked, and only then
+renamed over the old ones, so a run killed at any moment leaves whole files.
+The checkpoint they replace, when it still matches its manifest, is kept as
+``CHECKPOINT.prev`` (with ``CHECKPOINT.prev.json``): a checkpoint damaged
+later (a truncated copy, a flipped bit) still leaves one good one.
+
+OpenMM loads whatever bytes it is given (half a checkpoint resumes from a
+scrambled state without a word), so ``load_checkpoint`` and ``resume`` first
+check the file against its manifest and raise ``CheckpointError`` naming the
+check that failed (and, for ``resume``, offering the previous checkpoint
+when that one verifies).
 
 A killed run has usually gone on past its last checkpoint, so its state.csv
 and trajectory.dcd hold rows and frames the resumed run will write again.
@@ -17,27 +27,161 @@ header and writes at the file's end) continues the trajectory frame for frame.
 
 from __future__ import annotations
 
+import hashlib
+import io
+import json
 import os
 import struct
 from pathlib import Path
 
+import openmm
 
-def save_checkpoint(simulation, path) -> None:
-    """Write ``simulation``'s checkpoint to ``path`` atomically (temporary file, fsync, rename)."""
+#: Version of the manifest's layout.
+MANIFEST_FORMAT = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that does not match its manifest, or was written by another kind of Simulation."""
+
+
+def manifest_path(path) -> Path:
+    """The manifest beside checkpoint ``path``: ``path`` + '.json'."""
     path = Path(path)
-    temporary = path.with_name(path.name + ".tmp")
-    with open(temporary, "wb") as handle:
-        simulation.saveCheckpoint(handle)
+    return path.with_name(path.name + ".json")
+
+
+def previous_path(path) -> Path:
+    """Where the checkpoint before ``path``'s latest one is kept: ``path`` + '.prev'."""
+    path = Path(path)
+    return path.with_name(path.name + ".prev")
+
+
+def simulation_record(simulation) -> dict:
+    """What a checkpoint must be resumed into: particle count, integrator, step, temperature, barostat, platform."""
+    integrator = simulation.integrator
+    record = {
+        "particles": simulation.system.getNumParticles(),
+        "integrator": type(integrator).__name__,
+        "timestep_ps": repr(integrator.getStepSize().value_in_unit(openmm.unit.picosecond)),
+        "platform": simulation.context.getPlatform().getName(),
+        "openmm": openmm.version.version,
+        "barostat": None,
+    }
+    if hasattr(integrator, "getTemperature"):
+        record["temperature_k"] = repr(integrator.getTemperature().value_in_unit(openmm.unit.kelvin))
+    for force in simulation.system.getForces():
+        if isinstance(force, openmm.MonteCarloBarostat):
+            record["barostat"] = {"pressure_bar": repr(force.getDefaultPressure().value_in_unit(openmm.unit.bar)),
+                                  "interval": force.getFrequency()}
+    return record
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as handle:
+        handle.write(data)
         handle.flush()
         os.fsync(handle.fileno())
+
+
+def _sync_folder(folder: Path) -> None:
+    """Make the renames in ``folder`` durable (a no-op where folders cannot be opened)."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def read_verified(path) -> tuple[bytes, dict]:
+    """The bytes of checkpoint ``path`` and its manifest, after checking one against the other.
+
+    Raises ``CheckpointError`` naming the failed check: the file or its
+    manifest missing or unreadable, the size, or the checksum.
+    """
+    path = Path(path)
+    manifest = manifest_path(path)
+    if not path.exists():
+        raise CheckpointError(f"the checkpoint {path} does not exist")
+    if not manifest.exists():
+        raise CheckpointError(f"{path} has no manifest {manifest.name}, so it cannot be verified "
+                              f"(its save was cut off, or it was written before manifests)")
+    try:
+        record = json.loads(manifest.read_text())
+        expected_size, expected_sum, step = int(record["bytes"]), str(record["sha256"]), int(record["step"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise CheckpointError(f"the manifest {manifest} is unreadable ({error})") from error
+    data = path.read_bytes()
+    if len(data) != expected_size:
+        raise CheckpointError(f"{path} failed the size check: it is {len(data)} bytes, its manifest says "
+                              f"{expected_size} (truncated or overwritten)")
+    if hashlib.sha256(data).hexdigest() != expected_sum:
+        raise CheckpointError(f"{path} failed the checksum check: its SHA-256 differs from its manifest's "
+                              f"(the file is damaged)")
+    return data, record
+
+
+def _verifies(path) -> dict | None:
+    try:
+        return read_verified(path)[1]
+    except (CheckpointError, OSError):
+        return None
+
+
+def save_checkpoint(simulation, path) -> None:
+    """Write ``simulation``'s checkpoint and its manifest to ``path`` atomically.
+
+    Both are written to temporary files, synced, read back and checked; the
+    checkpoint they replace is kept as ``previous_path(path)`` when it
+    verifies (a damaged one is not kept over a good previous one). On any
+    error (a full disk) the old files are left as they were.
+    """
+    path = Path(path)
+    buffer = io.BytesIO()
+    simulation.saveCheckpoint(buffer)
+    data = buffer.getvalue()
+    record = {"format": MANIFEST_FORMAT, "step": simulation.currentStep, "bytes": len(data),
+              "sha256": hashlib.sha256(data).hexdigest(), "simulation": simulation_record(simulation)}
+    temporary, temporary_manifest = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".json.tmp")
+    try:
+        _write_synced(temporary, data)
+        _write_synced(temporary_manifest, (json.dumps(record, indent=1) + "\n").encode())
+        if temporary.read_bytes() != data:
+            raise CheckpointError(f"the checkpoint written to {temporary} does not read back as written")
+    except BaseException:
+        for leftover in (temporary, temporary_manifest):
+            leftover.unlink(missing_ok=True)
+        raise
+    if _verifies(path) is not None:  # keep the last good one until the new one is in place
+        os.replace(path, previous_path(path))
+        os.replace(manifest_path(path), manifest_path(previous_path(path)))
     os.replace(temporary, path)
+    os.replace(temporary_manifest, manifest_path(path))
+    _sync_folder(path.parent)
 
 
 def load_checkpoint(simulation, path) -> int:
-    """Load ``path`` into ``simulation``; returns the step it was saved at."""
-    with open(path, "rb") as handle:
-        simulation.loadCheckpoint(handle)
+    """Load ``path`` into ``simulation`` after checking it against its manifest; returns its step.
+
+    Raises ``CheckpointError`` when the file fails a check (``read_verified``)
+    or does not hold the step its manifest names.
+    """
+    data, record = read_verified(path)
+    simulation.loadCheckpoint(io.BytesIO(data))
+    if simulation.currentStep != int(record["step"]):
+        raise CheckpointError(f"{path} holds step {simulation.currentStep}, its manifest says {record['step']}")
     return simulation.currentStep
+
+
+def check_record(simulation, path) -> None:
+    """Refuse to resume ``path`` into a Simulation unlike the one that wrote it (OpenMM checks only the particle count)."""
+    _, record = read_verified(path)
+    written, now = record.get("simulation", {}), simulation_record(simulation)
+    changed = [f"{key} {now.get(key)} (was {value})" for key, value in written.items() if key != "openmm" and now.get(key) != value]
+    if changed:
+        raise CheckpointError(f"{path} was written by another kind of Simulation; changed: {', '.join(changed)}")
 
 
 def truncate_csv(path, step: int) -> int:
@@ -109,9 +253,29 @@ def truncate_dcd(path, step: int) -> int:
     return keep
 
 
-def resume(simulation, checkpoint, state_csv=None, dcd=None) -> int:
-    """Load ``checkpoint`` and cut ``state_csv`` and ``dcd`` (where given and present) back to its step."""
-    step = load_checkpoint(simulation, checkpoint)
+def resume(simulation, checkpoint, state_csv=None, dcd=None, *, previous: bool = False) -> int | None:
+    """Load ``checkpoint`` (or, with ``previous``, the one before it) and cut ``state_csv`` and ``dcd``
+    (where given and present) back to its step; returns the step.
+
+    Returns None, changing nothing, when there is no checkpoint at all (neither
+    the latest nor a previous one): the run starts at step 0. Raises
+    ``CheckpointError`` when the checkpoint fails a check or was written by
+    another kind of Simulation; the message offers the previous checkpoint
+    when that one verifies.
+    """
+    checkpoint = Path(checkpoint)
+    chosen = previous_path(checkpoint) if previous else checkpoint
+    if not previous and not checkpoint.exists() and not manifest_path(checkpoint).exists() and not previous_path(checkpoint).exists():
+        return None
+    try:
+        check_record(simulation, chosen)
+        step = load_checkpoint(simulation, chosen)
+    except CheckpointError as error:
+        fallback = None if previous else _verifies(previous_path(checkpoint))
+        offer = "" if fallback is None else (
+            f". The previous checkpoint {previous_path(checkpoint).name} (step {fallback['step']}) verifies: "
+            f"resume from it with `kernelbd run ... --resume previous` (Python: resume(..., previous=True))")
+        raise CheckpointError(f"cannot resume: {error}{offer}") from error
     if state_csv is not None and Path(state_csv).exists():
         truncate_csv(state_csv, step)
     if dcd is not None and Path(dcd).exists() and os.path.getsize(dcd) > 0:

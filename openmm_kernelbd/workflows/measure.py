@@ -102,7 +102,7 @@ def measure_run(
     box_length=None,
     simulation=None,
     checkpoint_interval: int | None = None,
-    resume: bool = False,
+    resume: bool | str = False,
     compressibility_steps: int = 0,
 ) -> Measurement:
     """Run ``n_steps`` and measure; files go to ``out_dir`` (state.csv, trajectory.dcd, summary.png).
@@ -120,7 +120,9 @@ def measure_run(
     steps and at the end. ``resume`` continues a killed run of the same
     settings from that checkpoint to step ``n_steps``: state.csv and
     trajectory.dcd are cut back to the checkpoint's step and continued (with no
-    checkpoint there, the run starts from step 0).
+    checkpoint there, the run starts from step 0; it says which). A checkpoint
+    that does not match its manifest is refused (``checkpoint.CheckpointError``);
+    ``resume="previous"`` continues from the one before it instead.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -130,11 +132,13 @@ def measure_run(
     volume = simulation.context.getState().getPeriodicBoxVolume().value_in_unit(u.nanometer**3)
     n_eos = model.fluid.equilibrium_number_density(units.pressure(dynamics.pressure)) if npt else n_particles / volume
     state_csv, dcd, checkpoint = out / "state.csv", out / "trajectory.dcd", out / CHECKPOINT
-    resume = resume and checkpoint.exists()
     if resume:
-        if not state_csv.exists():
+        if (checkpoint.exists() or resume == "previous") and not state_csv.exists():
             raise ValueError(f"cannot resume from {checkpoint}: {state_csv} is missing")
-        resume_from(simulation, checkpoint, state_csv, dcd)
+        step = resume_from(simulation, checkpoint, state_csv, dcd, previous=resume == "previous")
+        print(f"no checkpoint in {out}: starting at step 0" if step is None else
+              f"resumed from step {step} ({checkpoint.name}{'.prev' if resume == 'previous' else ''}, verified against its manifest)")
+        resume = step is not None
     write_topology_pdb(simulation, out / "topology.pdb")
     steps = max(n_steps - simulation.currentStep, 0) if resume else n_steps
     reporter = KernelStateReporter(state_csv, report_interval, model, append=resume)
