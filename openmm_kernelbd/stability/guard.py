@@ -16,10 +16,23 @@ from collections import deque
 import numpy as np
 import openmm.unit as u
 
+from .. import units
 from ..box import state_edges
 from ..density import kernel_densities
 from .onset import DEEP_AMPLIFICATION, band_power, drift_amplification, overshoot_threshold, stiff_band
 from .estimate import critical_timestep
+
+
+#: The displacement test's threshold on the mean-square displacement per step over
+#: free diffusion's 6 kT dt/zeta. In a stable run it is D/D_Einstein, measured at
+#: 0.93-1.0 (docs/accuracy_speed); past the onset the random, overshooting drift
+#: adds its own square every step. 4: the drift twice the noise's size.
+DRIFT_EXCESS = 4.0
+
+#: Below this fraction of the linear-stability estimate a failure names the state
+#: point rather than the time step as the likely cause (every measured onset lies
+#: at 1.03-1.3 of the estimate, docs/critical_timestep/critical_timestep.md).
+UNLIKELY_CAUSE = 0.2
 
 
 class SimulationBlowUp(RuntimeError):
@@ -48,7 +61,14 @@ class StabilityGuard:
       first reading (a backstop for instabilities outside the kernel's band,
       such as stiff bonds);
     - the mean kernel density exceeds ``density_limit`` times its homogeneous
-      value ``Cw (N/V + w(0))`` (a backstop for a wrecked, clumped run).
+      value ``Cw (N/V + w(0))`` (a backstop for a wrecked, clumped run);
+    - the particles jump further than the kernel can follow: from one check to
+      the next, the mean-square displacement per step exceeds both rc^2 and
+      ``DRIFT_EXCESS`` times free diffusion's ``6 kT dt/zeta`` (the forces, not
+      the noise, throw them across the kernel range every step). Far past the
+      onset (100x the estimate and beyond) each step scrambles the stiff
+      modes so completely that the state looks like an ideal gas and the two
+      tests above read nothing; this one reads the jumps themselves.
 
     The tests read positions, forces and the box, no EoS, so they hold for any
     force in the System, either integrator, NVT and NPT; they do not use the
@@ -103,19 +123,37 @@ class StabilityGuard:
         self.false_alarm, self.density_limit, self.structure_test = false_alarm, density_limit, structure_test
         self.drift_test, self.bond_length, self.energy_rise = drift_test, bond_length, energy_rise
         self._first_energy = None
+        self._last = None  # (step, positions) of the last check, for the displacement test
         self._history = deque(maxlen=window)  # (power per bin, modes per bin) of the last checks
 
     def _fail(self, step: int, cause: str):
         try:
-            estimate = critical_timestep(self.model, self.dynamics, bond_length=self.bond_length)
-            estimate = f"{estimate.value_in_unit(u.picosecond):.4g} ps"
+            estimate = critical_timestep(self.model, self.dynamics, bond_length=self.bond_length).value_in_unit(u.picosecond)
+            estimate_text = f"{estimate:.4g} ps"
         except ValueError as error:
-            estimate = f"not available ({error})"
+            estimate, estimate_text = None, f"not available ({error})"
+        advice = "Use a smaller time step or a longer kernel."
+        if estimate is not None and self.dynamics.dt < UNLIKELY_CAUSE * estimate:
+            advice = (f"At {self.dynamics.dt / estimate:.2g} of the estimate the time step is an unlikely cause: "
+                      f"check the state point{self._state_point()} and the starting positions.")
         raise SimulationBlowUp(
             f"blow-up detected at step {step}: {cause}. Time step {self.dynamics.dt:.4g} ps; the "
-            f"linear-stability estimate of the largest stable step is {estimate} "
-            f"(MODEL.md section 5). Use a smaller time step or a longer kernel."
+            f"linear-stability estimate of the largest stable step is {estimate_text} "
+            f"(MODEL.md section 5). {advice}"
         )
+
+    def _state_point(self) -> str:
+        """The pressure and its EoS density, for a failure well below the critical step."""
+        if self.dynamics.pressure is None:
+            return ""
+        pressure = units.pressure(self.dynamics.pressure)
+        atm = units.as_pressure(pressure).value_in_unit(u.atmosphere)
+        tension = ": a negative pressure puts the fluid under tension, and it can cavitate" if pressure < 0 else ""
+        try:
+            ratio = self.model.fluid.equilibrium_number_density(pressure) / self.model.fluid.reference_number_density
+        except ValueError:
+            return f" (P = {atm:.4g} atm, where the EoS has no density{tension})"
+        return f" (P = {atm:.4g} atm, where the EoS density is {ratio:.3g} of its reference{tension})"
 
     def check(self, step: int, state) -> None:
         """Check one state (positions, energy and forces, read with enforcePeriodicBox=False)."""
@@ -134,11 +172,29 @@ class StabilityGuard:
             self._check_structure(step, x, box)
         if self.drift_test:
             self._check_drift(step, x, state, box)
+        self._check_displacement(step, x)
         if self.density_limit is not None:
             n = kernel_densities(x, box, self.model.kernel, self.model.rc, self.model.cw)
             homogeneous = self.model.cw * (len(x) / np.prod(box) + self.model.kernel.self_value(self.model.rc))
             if np.mean(n) > self.density_limit * homogeneous:
                 self._fail(step, f"particles clumped: the mean kernel density is {np.mean(n) / homogeneous:.3g}x its homogeneous value")
+
+    def mean_square_step(self, step: int, x) -> float | None:
+        """Mean-square displacement per step [nm^2] since the last check (None at the first, or after a restart)."""
+        last, self._last = self._last, (step, np.array(x))
+        if last is None or step <= last[0] or last[1].shape != x.shape:
+            return None
+        return float(np.mean(np.sum((x - last[1]) ** 2, axis=1))) / (step - last[0])
+
+    def _check_displacement(self, step: int, x) -> None:
+        per_step = self.mean_square_step(step, x)
+        if per_step is None:
+            return
+        free = 6.0 * self.model.fluid.kT * self.dynamics.dt / self.dynamics.zeta
+        if per_step > self.model.rc**2 and per_step > DRIFT_EXCESS * free:
+            self._fail(step, f"the particles jump {math.sqrt(per_step):.3g} nm per step (rms), "
+                             f"{math.sqrt(per_step) / self.model.rc:.3g} kernel ranges and {math.sqrt(per_step / free):.3g}x "
+                             f"free diffusion's step: the forces throw them further than the kernel can follow")
 
     def _check_drift(self, step: int, x, state, box) -> None:
         forces = state.getForces(asNumpy=True).value_in_unit(u.kilojoule_per_mole / u.nanometer)
