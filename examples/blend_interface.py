@@ -155,7 +155,7 @@ def run_blend(scene, settings, chi, b, seed, progress):
     dynamics = BrownianDynamics(timestep=dt * unit.picosecond, friction=scene.friction)
     positions, box, chain_species = slab_start(model, settings, b, seed)
     species = np.repeat(chain_species, nb)
-    simulation = model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions, seed=seed,
+    simulation = model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions * unit.nanometer, seed=seed,
                                          chain_length=nb, bond_length=b * unit.nanometer, species=chain_species,
                                          platform="CPU", platform_properties={"Threads": "1"})
     kT = scene.fluid.kT

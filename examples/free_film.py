@@ -214,7 +214,7 @@ def run_film(model, friction, kappa, settings, rho_l, seed, progress, start="lat
     dt = settings["dt_fraction"] * critical_timestep(film_model, BrownianDynamics(timestep=1 * unit.picosecond, friction=friction)).value_in_unit(unit.picosecond)
     dynamics = BrownianDynamics(timestep=dt * unit.picosecond, friction=friction)
     positions, box = slab_start(model, settings, rho_l, seed, start)
-    simulation = film_model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions,
+    simulation = film_model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions * unit.nanometer,
                                               seed=seed, platform="CPU", platform_properties={"Threads": "1"})
     every = max(int(round(settings["sample_ps"] / dt)), 2)
     # The guard's clumping test compares with the box-averaged density, 3x below

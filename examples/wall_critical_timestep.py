@@ -38,7 +38,7 @@ QUICK = dict(walls=((1000.0, 0.0),), n_steps=300, iterations=1, melt_rc=2.2)
 
 def unstable(model, scene, dt, positions, box, n_steps, seed=1):
     dynamics = BrownianDynamics(timestep=dt * unit.picosecond, friction=scene.friction)
-    simulation = model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions, seed=seed,
+    simulation = model.create_simulation(len(positions), dynamics, box_length=box * unit.nanometer, positions=positions * unit.nanometer, seed=seed,
                                          platform="CPU", platform_properties={"Threads": "1"})
     melt = box[2] - (2.0 * model.wall.h if model.wall else 0.0)
     guard = StabilityGuard(model, dynamics, interval=50, density_limit=1.2 * box[2] / melt)

@@ -151,7 +151,7 @@ def run_wall(scene, settings, ratio, affinity, seed, progress):
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
     dt = settings["dt_fraction"] * critical_timestep(model, probe).value_in_unit(unit.picosecond)
     dynamics = BrownianDynamics(timestep=dt * unit.picosecond, friction=scene.friction)
-    simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, positions=positions, seed=seed,
+    simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, positions=positions * unit.nanometer, seed=seed,
                                          platform="CPU", platform_properties={"Threads": "1"})
     every = max(int(round(settings["sample_ps"] / dt)), 2)
     # the melt's layers at the wall are equilibrium structure above the ideal gas's: no structure test

@@ -90,6 +90,12 @@ def spring_constant(bond_length: float, kT: float) -> float:
     return 3.0 * kT / bond_length**2
 
 
+#: The residue name of a one-species fluid's particles, and every particle's atom name:
+#: "X" is no element's symbol, so mdtraj and VMD read no real atom (mdtraj: a virtual site)
+#: where OpenMM writes the element-less atom's PDB element column as "EP".
+RESIDUE, ATOM = "KBD", "X"
+
+
 def check_chains(n_particles: int, chain_length, bond_length) -> float | None:
     """Validate the chain settings; return b [nm], or None for unbonded particles.
 
@@ -109,10 +115,7 @@ def check_chains(n_particles: int, chain_length, bond_length) -> float | None:
         )
     if bond_length is None:
         raise ValueError(f"chain_length={chain_length} needs a bond_length (the strand's rms end-to-end length b)")
-    b = units.length(bond_length, "bond_length")
-    if not b > 0:
-        raise ValueError(f"bond_length must be positive, got {bond_length}")
-    return b
+    return units.positive(bond_length, "bond_length", units.length, "the bond length")
 
 
 def bond_pairs(n_particles: int, chain_length: int) -> np.ndarray:
@@ -132,11 +135,16 @@ def entropic_spring_force(n_particles: int, chain_length: int, bond_length: floa
     return force
 
 
-def add_chain_topology(topology: app.Topology, n_particles: int, chain_length: int) -> app.Topology:
-    """Fill ``topology`` with one chain per polymer, one residue and atom per particle, a bond per spring."""
-    for _ in range(n_particles // chain_length):
+def add_chain_topology(topology: app.Topology, n_particles: int, chain_length: int, residue_names=None) -> app.Topology:
+    """Fill ``topology`` with one chain per polymer, one residue and atom per particle, a bond per spring.
+
+    ``residue_names`` gives each particle's residue name (default: all ``RESIDUE``);
+    every atom is named ``ATOM`` with no element (see ``KernelBDModel.create_topology``).
+    """
+    names = [RESIDUE] * n_particles if residue_names is None else list(residue_names)
+    for c in range(n_particles // chain_length):
         chain = topology.addChain()
-        atoms = [topology.addAtom("P", None, topology.addResidue("KBD", chain)) for _ in range(chain_length)]
+        atoms = [topology.addAtom(ATOM, None, topology.addResidue(names[c * chain_length + i], chain)) for i in range(chain_length)]
         for a, b in zip(atoms[:-1], atoms[1:]):
             topology.addBond(a, b)
     return topology

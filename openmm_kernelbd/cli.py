@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import warnings
 from pathlib import Path
 
+import openmm
 import openmm.unit as u
 
 from . import scenes
@@ -28,7 +31,7 @@ from .model import BrownianDynamics, KernelBDModel
 from .stability.guard import SimulationBlowUp
 from .stability.estimate import critical_timestep
 from .workflows.advisor import Request, advise
-from .workflows.measure import measure_run
+from .workflows.measure import check_run_lengths, measure_run
 
 #: What ``kernelbd run`` writes to its output folder.
 OUTPUTS = ("state.csv", "trajectory.dcd", "topology.pdb", "summary.png", "summary.txt")
@@ -36,6 +39,25 @@ OUTPUTS = ("state.csv", "trajectory.dcd", "topology.pdb", "summary.png", "summar
 #: Fraction of the estimated critical step used when --dt is not given; the
 #: paper ran its tables at 0.1 of the critical step.
 SAFE_FRACTION = 0.1
+
+#: ``kernelbd run``'s run-length options: their defaults, and their values with --quick.
+#: An option given on the command line wins over both.
+DEFAULTS = {"particles": 2000, "steps": 24000, "report": 50, "frames": 100, "kappa_steps": 3000}
+QUICK = {"particles": 500, "steps": 600, "report": 20, "frames": 20, "kappa_steps": 200}
+#: The pressure [atm] of an NPT run when --pressure is not given.
+DEFAULT_PRESSURE = 1.0
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in the help, except for options whose default is written in their help (None here)."""
+
+    def _get_help_string(self, action):
+        return action.help if action.default is None else super()._get_help_string(action)
+
+
+def platform_names() -> list[str]:
+    """The OpenMM platforms this installation can use."""
+    return [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,7 +72,7 @@ def _parser() -> argparse.ArgumentParser:
             "(kappa_r = kt_rm x 4.8881 GPa^-1), Lucy kernel holding Nc ideal neighbours, NPT at "
             "1 atm and 450 K. Prints n_sim/n_eos, kappa_sim/kappa_eos and D_sim/D_Einstein."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
     scene.add_argument("--scene", default="hdpe", choices=scenes.NAMES, metavar="NAME",
                        help=f"the system: 'hdpe' (Table 1, set by --nm and --kappa), a Table 2 water system or a Table 3 polymer ({', '.join(scenes.NAMES)})")
@@ -58,25 +80,32 @@ def _parser() -> argparse.ArgumentParser:
     scene.add_argument("--nm", type=int, default=32, help="Nm, monomers per particle (sets mass m = Nm mm and friction zeta = Nm zeta_m)")
     scene.add_argument("--nc", type=float, default=128, help="Nc, ideal neighbours inside the kernel range (4 pi/3) rc^3 nr")
     scene.add_argument("--kappa", type=float, default=1.0, help="kt_rm, reduced per-monomer compressibility kappa_r (rho_r/mm) kB T (eq 34)")
-    scene.add_argument("--particles", "-n", type=int, default=2000, help="N, number of particles")
-    scene.add_argument("--steps", type=int, default=24000, help="number of time steps")
-    scene.add_argument("--kappa-steps", type=int, default=3000,
-                       help="steps of each of the two NVT runs that measure the compressibility from the pressure slope at the measured density (0: skip)")
+    scene.add_argument("--particles", "-n", type=int, default=None, help=f"N, number of particles (default {DEFAULTS['particles']}; --quick: {QUICK['particles']})")
+    scene.add_argument("--steps", type=int, default=None, help=f"number of time steps (default {DEFAULTS['steps']}; --quick: {QUICK['steps']})")
+    scene.add_argument("--kappa-steps", type=int, default=None,
+                       help="steps of each of the two NVT runs that measure the compressibility from the pressure slope at the "
+                            f"measured density (0: skip; default {DEFAULTS['kappa_steps']}; --quick: {QUICK['kappa_steps']})")
     scene.add_argument("--dt", type=float, default=None, help=f"time step in ps (default: {SAFE_FRACTION} x the linear-stability estimate of dt_crit)")
-    scene.add_argument("--pressure", type=float, default=1.0, help="pressure in atm")
-    scene.add_argument("--nvt", action="store_true", help="constant volume at the EoS density instead of NPT")
-    scene.add_argument("--report", type=int, default=50, help="steps between rows of state.csv")
-    scene.add_argument("--frames", type=int, default=100, help="steps between trajectory frames")
-    scene.add_argument("--platform", default="CPU", help="OpenMM platform: Reference, CPU, OpenCL, CUDA")
+    scene.add_argument("--pressure", type=float, default=None, help=f"pressure in atm of the NPT run (default {DEFAULT_PRESSURE})")
+    scene.add_argument("--nvt", action="store_true",
+                       help=f"constant volume at the EoS density at {DEFAULT_PRESSURE} atm instead of NPT (not with --pressure)")
+    scene.add_argument("--report", type=int, default=None,
+                       help=f"steps between rows of state.csv (default {DEFAULTS['report']}; --quick: {QUICK['report']})")
+    scene.add_argument("--frames", type=int, default=None,
+                       help=f"steps between trajectory frames (default {DEFAULTS['frames']}; --quick: {QUICK['frames']})")
+    scene.add_argument("--platform", default="CPU", help="OpenMM platform: Reference, CPU, OpenCL, CUDA (those installed)")
     scene.add_argument("--seed", type=int, default=1, help="random seed of the integrator and barostat")
     scene.add_argument("--out", type=Path, default=Path("kernelbd-output"), help="output folder")
-    scene.add_argument("--quick", action="store_true", help="a seconds-long smoke run (500 particles, 600 steps)")
+    scene.add_argument("--quick", action="store_true",
+                       help="a seconds-long smoke run (500 particles, 600 steps; options given explicitly still win)")
     scene.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     scene.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
                        help="save OUT/checkpoint.chk every K steps (atomically) and at the end")  # fmt: skip
-    scene.add_argument("--resume", action="store_true",
+    scene.add_argument("--resume", nargs="?", const="last", choices=("last", "previous"), default=None,
                        help="continue a killed run in OUT from its checkpoint to --steps (same other options; "
-                            "state.csv and trajectory.dcd continue without repeated or missing rows)")  # fmt: skip
+                            "state.csv and trajectory.dcd continue without repeated or missing rows); "
+                            "'--resume previous' continues from the checkpoint before the last, when the last fails "
+                            "its manifest's checks")  # fmt: skip
 
     advice = commands.add_parser(
         "advise",
@@ -89,7 +118,7 @@ def _parser() -> argparse.ArgumentParser:
             "Cw and C_zeta calibration are needed. Tolerances are on |ratio - 1| of n_sim/n_eos, "
             "kappa_sim/kappa_eos and D_sim/D_Einstein."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
     advice.add_argument("--scene", default="hdpe", choices=scenes.NAMES, metavar="NAME",
                         help=f"the system: 'hdpe' (set by --nm and --kappa) or a paper system ({', '.join(scenes.NAMES)})")
@@ -107,15 +136,49 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"kernelbd: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    if args.command == "run" and args.quick:
-        args.particles, args.steps, args.report, args.frames, args.kappa_steps = 500, 600, 20, 20, 200
+    if args.command == "run":
+        for name, value in (QUICK if args.quick else DEFAULTS).items():
+            if getattr(args, name) is None:  # given on the command line: it wins over --quick
+                setattr(args, name, value)
+    # Errors are one line and no traceback; so are warnings (no line of package source).
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        try:
+            return advise_scene(args) if args.command == "advise" else run_scene(args)
+        except (ValueError, TypeError, SimulationBlowUp, OSError, MemoryError, openmm.OpenMMException) as error:
+            print(f"kernelbd: error: {' '.join(str(error).split())}", file=sys.stderr)
+            return 2
+
+
+def check_run_options(args) -> None:
+    """Every ``kernelbd run`` option that can be checked before anything is built or run."""
+    for name in ("particles", "steps", "report", "frames", "seed"):
+        if not getattr(args, name) > 0:
+            raise ValueError(f"--{name} must be a positive number, got {getattr(args, name)}")
+    if args.kappa_steps < 0:
+        raise ValueError(f"--kappa-steps must be 0 (skip) or a positive number of steps, got {args.kappa_steps}")
+    if args.checkpoint_every is not None and args.checkpoint_every <= 0:
+        raise ValueError(f"--checkpoint-every must be a positive number of steps, got {args.checkpoint_every}")
+    if args.nvt and args.pressure is not None:
+        raise ValueError(f"--nvt runs at constant volume (the EoS density at {DEFAULT_PRESSURE} atm) and --pressure "
+                         f"{args.pressure} sets an NPT run's pressure: give one or the other")
+    if args.platform not in platform_names():
+        raise ValueError(f"--platform {args.platform} is not available here; the platforms that are: {', '.join(platform_names())}")
+    check_run_lengths(args.steps, args.report, args.frames, 0 if args.nvt else args.kappa_steps)
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out {args.out} is a file, not a folder: give a folder (it is created if missing)")
     try:
-        return advise_scene(args) if args.command == "advise" else run_scene(args)
-    except (ValueError, TypeError, SimulationBlowUp) as error:
-        print(f"kernelbd: error: {error}", file=sys.stderr)
-        return 2
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"--out {args.out}: cannot create the folder ({error.strerror})") from error
+    if not os.access(args.out, os.W_OK):
+        raise ValueError(f"--out {args.out} is not writable")
 
 
 def advise_scene(args) -> int:
@@ -137,6 +200,9 @@ def advise_scene(args) -> int:
 
 
 def run_scene(args) -> int:
+    check_run_options(args)
+    if args.pressure is None:
+        args.pressure = DEFAULT_PRESSURE
     scene = scenes.scene(args.scene, monomers_per_particle=args.nm, kt_rm=args.kappa)
     fluid = scene.fluid
     model = KernelBDModel(fluid, n_neighbors=args.nc)
@@ -148,19 +214,18 @@ def run_scene(args) -> int:
 
     print(
         f"{scene.name}: N = {args.particles}, m = {fluid.mass:.6g} Da, Nc = {model.n_neighbors:.4g} (rc = {model.rc:.4g} nm), "
-        f"kt_r = {fluid.reduced_compressibility:.4g}, {'NVT' if args.nvt else f'NPT at {args.pressure} atm'}, "
+        f"kt_r = {fluid.reduced_compressibility:.4g}, "
+        f"{f'NVT at the EoS density at {args.pressure} atm' if args.nvt else f'NPT at {args.pressure} atm'}, "
         f"{args.integrator}, dt = {dt:.4g} ps ({dt / dt_crit:.3g} of the estimated dt_crit = {dt_crit:.4g} ps), "
         f"{args.steps} steps on {args.platform}"
     )
-    if args.checkpoint_every is not None and args.checkpoint_every <= 0:
-        raise ValueError(f"--checkpoint-every must be a positive number of steps, got {args.checkpoint_every}")
     _check_resume(args)
     measurement = measure_run(
         model, dynamics, args.particles, args.steps, args.out,
         report_interval=args.report, frame_interval=args.frames, seed=args.seed,
         platform=args.platform, progress=not args.no_progress,
         box_length=model.box_length_for(args.particles, args.pressure * u.atmosphere),
-        checkpoint_interval=args.checkpoint_every, resume=args.resume,
+        checkpoint_interval=args.checkpoint_every, resume={None: False, "last": True, "previous": "previous"}[args.resume],
         compressibility_steps=0 if args.nvt else args.kappa_steps,
     )
     text = "\n".join(measurement.lines())

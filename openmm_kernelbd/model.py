@@ -9,6 +9,7 @@ energies in kJ/mol, like everything OpenMM returns.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,32 @@ class BrownianDynamics:
             raise ValueError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(map(repr, INTEGRATORS))}")
 
 
+#: Residue names of the species labels 0 and 1 (``create_topology``).
+SPECIES_RESIDUES = ("A", "B")
+
+#: The smallest Nc the package builds: below one ideal neighbour in the kernel the
+#: kernel density is each particle's own self term, not a field.
+MIN_NEIGHBORS = 1.0
+#: The range of Nc over which the scheme has been measured (docs/grid: Nc = 32-256;
+#: docs/critical_timestep: 32-256); a smaller Nc is warned about.
+VALIDATED_NEIGHBORS = (32.0, 256.0)
+
+
+class UnvalidatedKernelWarning(UserWarning):
+    """The kernel holds fewer ideal neighbours than any measured setting."""
+
+
+def _check_neighbors(n_neighbors: float, given) -> None:
+    if n_neighbors < MIN_NEIGHBORS:
+        raise ValueError(f"n_neighbors: Nc = {given} holds fewer than {MIN_NEIGHBORS:g} ideal neighbour in the kernel, so "
+                         f"the kernel density is each particle's self term, not a field; the scheme is measured at "
+                         f"Nc = {VALIDATED_NEIGHBORS[0]:g}-{VALIDATED_NEIGHBORS[1]:g}")
+    if n_neighbors < VALIDATED_NEIGHBORS[0] * (1.0 - 1e-9):  # Nc from rc round-trips to 31.99999...: no warning
+        warnings.warn(f"Nc = {given} is below the measured range Nc = {VALIDATED_NEIGHBORS[0]:g}-{VALIDATED_NEIGHBORS[1]:g} "
+                      f"(docs/grid): the density, compressibility and diffusion have not been checked there",
+                      UnvalidatedKernelWarning, stacklevel=3)
+
+
 class KernelBDModel:
     """The meshless kernel-based particle-field model of one fluid.
 
@@ -116,6 +143,7 @@ class KernelBDModel:
         else:
             self.rc = units.positive(cutoff, "cutoff", units.length, "the cutoff")
         self.n_neighbors = neighbors_from_cutoff(self.rc, n_r)
+        _check_neighbors(self.n_neighbors, n_neighbors if cutoff is None else f"{self.n_neighbors:.3g} (from rc = {self.rc:.4g} nm)")
         self.square_gradient = square_gradient
         self.kappa_sg = None  # kJ/mol nm^5
         if square_gradient is not None:
@@ -259,21 +287,31 @@ class KernelBDModel:
             system.addForce(wall_force(self, self.wall, n_particles))
         return system
 
-    def create_topology(self, n_particles: int, box_length, *, chain_length: int = 1) -> app.Topology:
-        """One residue and one element-less atom per particle, for reporters and mdtraj.
+    def create_topology(self, n_particles: int, box_length, *, chain_length: int = 1, species=None) -> app.Topology:
+        """One residue and one element-less atom per particle, for reporters, mdtraj and VMD.
 
-        Unbonded particles share one chain; with ``chain_length`` > 1 each
-        polymer is its own chain with a bond per spring.
+        Residues are named by species: ``chains.RESIDUE`` ('KBD') for a
+        one-species fluid, 'A' and 'B' for the labels 0 and 1 of ``species``
+        (one per particle, or per chain with chains; ``forces.chi``), so
+        ``topology.select("resname A")`` picks a blend's A particles. Atoms are
+        named ``chains.ATOM`` ('X', no element's symbol: mdtraj reads a virtual
+        site, not an atom such as phosphorus). Unbonded particles share one
+        chain; with ``chain_length`` > 1 each polymer is its own chain with a
+        bond per spring.
         """
         _check_count(n_particles)
+        names = [chains.RESIDUE] * n_particles
+        if species is not None:
+            from .forces.chi import species_per_particle
+
+            names = [SPECIES_RESIDUES[label] for label in species_per_particle(species, n_particles, chain_length)]
         topology = app.Topology()
         if chain_length > 1:
-            chains.add_chain_topology(topology, n_particles, chain_length)
+            chains.add_chain_topology(topology, n_particles, chain_length, names)
         else:
             chain = topology.addChain()
-            for _ in range(n_particles):
-                residue = topology.addResidue("KBD", chain)
-                topology.addAtom("P", None, residue)
+            for name in names:
+                topology.addAtom(chains.ATOM, None, topology.addResidue(name, chain))
         topology.setPeriodicBoxVectors(boxes.vectors(boxes.edges(box_length)) * u.nanometer)
         return topology
 
@@ -301,8 +339,10 @@ class KernelBDModel:
         'random-walk' (chains as ideal random walks of step ``bond_length``
         with no close pairs, ``chains.random_walk_positions``; the default
         with ``chain_length`` > 1) or the positions themselves, an (N, 3)
-        array [nm] or a length Quantity; chains must be whole in them (the
-        springs are not periodic). ``chain_length`` and ``bond_length`` make
+        length Quantity (a bare array, nm or Å, is refused); chains must be whole in them (the
+        springs are not periodic). With a wall, 'lattice' and 'random' fill
+        the fluid region h < z < Lz - h; a wall with NPT is refused (the
+        isotropic barostat would scale z around the solid). ``chain_length`` and ``bond_length`` make
         chains and ``species`` labels the species for the chi term, see
         ``create_system``. ``backend`` is a name in
         ``forces.BACKENDS`` or 'auto': numba on the CPU platform when numba
@@ -312,6 +352,9 @@ class KernelBDModel:
         """
         if not isinstance(dynamics, BrownianDynamics):
             raise TypeError(f"dynamics must be a BrownianDynamics, got {dynamics!r}")
+        if self.wall is not None and dynamics.pressure is not None:
+            raise ValueError(f"a wall with NPT (pressure {dynamics.pressure}) is not supported: an isotropic barostat would "
+                             f"scale the box's z edge around the fixed solid; run the wall at constant volume (pressure=None)")
         if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed > 0):
             raise ValueError(f"seed must be a positive int (OpenMM takes 0 to mean 'a new random seed'), got {seed!r}")
         if backend == "auto":
@@ -336,7 +379,7 @@ class KernelBDModel:
         integrator = make_integrator(dynamics.integrator, self.fluid.kelvin, gamma, dynamics.dt)
         integrator.setRandomNumberSeed(seed)
         simulation = app.Simulation(
-            self.create_topology(n_particles, box_length, chain_length=chain_length),
+            self.create_topology(n_particles, box_length, chain_length=chain_length, species=species),
             system,
             integrator,
             openmm.Platform.getPlatformByName(platform),
@@ -349,19 +392,28 @@ class KernelBDModel:
                 raise ValueError("positions='random-walk' is the start of chains: give chain_length and bond_length")
             start = chains.random_walk_positions(n_particles, chain_length, edges, units.length(bond_length), seed=seed)
         else:
-            start = _starting_positions(positions, n_particles, edges, seed)
+            start = _starting_positions(positions, n_particles, edges, seed, None if self.wall is None else self.wall.h)
         simulation.context.setPositions(start)
         return simulation
 
 
-def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: int) -> np.ndarray:
+def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: int, wall_half_thickness=None) -> np.ndarray:
+    """The start [nm]: a method's name, or coordinates as a length Quantity (a bare array could be nm or Å).
+
+    With a wall (the solid is the slab |z| < h), 'lattice' and 'random' fill
+    the fluid region h < z < Lz - h only.
+    """
     if isinstance(positions, str):
-        return initial_positions(n_particles, edges, method=positions, seed=seed)
-    if u.is_quantity(positions):
-        positions = positions.value_in_unit(u.nanometer)
-    positions = np.asarray(positions, dtype=float)
+        if wall_half_thickness is None:
+            return initial_positions(n_particles, edges, method=positions, seed=seed)
+        fluid = edges - np.array([0.0, 0.0, 2.0 * wall_half_thickness])
+        return initial_positions(n_particles, fluid, method=positions, seed=seed) + np.array([0.0, 0.0, wall_half_thickness])
+    if not u.is_quantity(positions):
+        raise TypeError("positions must be 'lattice', 'random', 'random-walk' or a length Quantity, e.g. "
+                        f"positions * unit.nanometer (a bare array could be in nm or Å); got a bare {type(positions).__name__}")
+    positions = np.asarray(positions.value_in_unit(u.nanometer), dtype=float)
     if positions.shape != (n_particles, 3) or not np.all(np.isfinite(positions)):
-        raise ValueError(f"positions must be 'lattice', 'random' or finite coordinates of shape ({n_particles}, 3) in nm, got shape {positions.shape}")
+        raise ValueError(f"positions must be 'lattice', 'random' or finite coordinates of shape ({n_particles}, 3), got shape {positions.shape}")
     return positions
 
 

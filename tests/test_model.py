@@ -649,7 +649,7 @@ def test_explicit_starting_positions(hdpe):
     got = simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(u.nanometer)
     assert np.allclose(got, x, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match=r"shape \(150, 3\)"):
-        hdpe.create_simulation(150, dynamics, positions=x[:10], platform="Reference")
+        hdpe.create_simulation(150, dynamics, positions=x[:10] * u.nanometer, platform="Reference")
 
 
 @pytest.mark.parametrize("n_particles", [0, -5, 10.0])

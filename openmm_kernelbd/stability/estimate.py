@@ -109,7 +109,7 @@ def critical_timestep(model, dynamics, number_density: float | None = None, *, b
     if wall is not None:  # 2 zeta / (K_kernel + K_wall)
         bound = 1.0 / (1.0 / bound + wall_stiffness(model) / (2.0 * dynamics.zeta))
     if bond_length is not None:  # 2 zeta / (K_kernel + K_bond)
-        bond_bound = 2.0 * dynamics.zeta / bond_stiffness(units.length(bond_length, "bond_length"), fluid.kT)
+        bond_bound = 2.0 * dynamics.zeta / bond_stiffness(units.positive(bond_length, "bond_length", units.length, "the bond length"), fluid.kT)
         bound = 1.0 / (1.0 / bound + 1.0 / bond_bound)
     return bound * u.picosecond
 

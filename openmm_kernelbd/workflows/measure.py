@@ -17,8 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import contextlib
+import ctypes
 import dataclasses
 import math
+import os
+import sys
 import warnings
 
 import mdtraj
@@ -31,6 +35,7 @@ from .. import analysis
 
 from .. import units
 from ..analysis import Estimate
+from ..analysis.statistics import MIN_SERIES_LENGTH
 from ..running.checkpoint import resume as resume_from
 from ..stability.guard import SimulationBlowUp, StabilityGuard
 from ..pressure import pressure_by_volume_scaling, virial_pressure
@@ -85,6 +90,29 @@ def read_state(path) -> dict[str, np.ndarray]:
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
 
 
+def check_run_lengths(n_steps, report_interval, frame_interval, compressibility_steps: int = 0) -> None:
+    """Refuse, before anything runs, a run whose files ``analyse_run`` could not read.
+
+    The density needs ``2 MIN_SERIES_LENGTH`` rows of state.csv (the
+    equilibration cut, ``analysis.detect_equilibration``), the MSD two frames,
+    the pressure slope 20 samples of each of its runs.
+    """
+    for name, value in (("n_steps", n_steps), ("report_interval", report_interval), ("frame_interval", frame_interval)):
+        if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
+            raise ValueError(f"{name} must be a positive int of steps, got {value!r}")
+    rows = 2 * MIN_SERIES_LENGTH
+    if n_steps // report_interval < rows:
+        raise ValueError(f"{n_steps} steps with a state row every {report_interval} give {n_steps // report_interval} rows; "
+                         f"the density needs at least {rows}: run at least {rows * report_interval} steps or report more often")
+    if n_steps // frame_interval < 2:
+        raise ValueError(f"{n_steps} steps with a frame every {frame_interval} give {n_steps // frame_interval} trajectory "
+                         f"frames; the diffusion needs at least 2 (and {MIN_DIFFUSION_FRAMES} to fit D): "
+                         f"give a frame interval of at most {n_steps // 2} steps")
+    if compressibility_steps and not compressibility_steps >= 20 * SLOPE_SAMPLE_INTERVAL:
+        raise ValueError(f"the pressure slope needs at least {20 * SLOPE_SAMPLE_INTERVAL} steps per run "
+                         f"(20 samples every {SLOPE_SAMPLE_INTERVAL}), got {compressibility_steps} (0 skips it)")
+
+
 def measure_run(
     model,
     dynamics,
@@ -124,6 +152,7 @@ def measure_run(
     that does not match its manifest is refused (``checkpoint.CheckpointError``);
     ``resume="previous"`` continues from the one before it instead.
     """
+    check_run_lengths(n_steps, report_interval, frame_interval, compressibility_steps)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     npt = dynamics.pressure is not None
@@ -183,7 +212,8 @@ def analyse_run(model, dynamics, n_particles: int, n_eos: float, state_csv, dcd,
         compressibility = analysis.compressibility_from_volume_fluctuations(state["volume_nm3"], model.fluid.kelvin)
     box = state["volume_nm3"][0] ** (1 / 3)
     topology = mdtraj.Topology.from_openmm(model.create_topology(n_particles, box * u.nanometer))
-    frames = mdtraj.load_dcd(str(dcd), top=topology)
+    with _quiet_stdout():  # mdtraj's DCD reader prints "dcdplugin) ..." lines from C
+        frames = mdtraj.load_dcd(str(dcd), top=topology)
     frame_ps = frame_interval * dynamics.dt
     lags, msd = analysis.mean_squared_displacement(frames, frame_ps)
     diffusion = analysis.self_diffusion(frames, frame_ps) if len(lags) >= MIN_DIFFUSION_FRAMES else None
@@ -199,6 +229,22 @@ def analyse_run(model, dynamics, n_particles: int, n_eos: float, state_csv, dcd,
     if png is not None:
         _plot(state, number_density, n_eos, lags, msd, measurement.d_einstein, png)
     return measurement
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send file descriptor 1 (where C code prints) to /dev/null for the block."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        libc.fflush(None)  # C's buffered printf output goes to /dev/null, not out after the block
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _plot(state, number_density, n_eos, lags, msd, d_einstein, png) -> None:
