@@ -24,6 +24,7 @@ from pathlib import Path
 
 import openmm
 import openmm.unit as u
+from tqdm.auto import tqdm
 
 from . import scenes
 from .integrators import INTEGRATORS
@@ -136,8 +137,16 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"kernelbd: warning: {message}", file=sys.stderr if file is None else file)
+def _one_line_warnings():
+    """A ``warnings.showwarning`` that prints each message once, on one line, above any progress bar."""
+    seen = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if str(message) not in seen:
+            seen.add(str(message))
+            tqdm.write(f"kernelbd: warning: {message}", file=sys.stderr if file is None else file)
+
+    return show
 
 
 def main(argv=None) -> int:
@@ -148,7 +157,7 @@ def main(argv=None) -> int:
                 setattr(args, name, value)
     # Errors are one line and no traceback; so are warnings (no line of package source).
     with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning
+        warnings.showwarning = _one_line_warnings()
         try:
             return advise_scene(args) if args.command == "advise" else run_scene(args)
         except (ValueError, TypeError, SimulationBlowUp, OSError, MemoryError, openmm.OpenMMException) as error:

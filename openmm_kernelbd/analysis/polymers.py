@@ -10,6 +10,7 @@ means. Units: nm, ps; the theory to compare with is in ``rouse``.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -109,7 +110,8 @@ def rouse_relaxation_times(trajectory, timestep_ps: float, modes) -> list[Estima
     """tau_p [ps] of each mode: ln C_p(t) = -t/tau fitted while C_p > exp(-FIT_DECAY).
 
     The error is the jackknife over chains (each left out once), which
-    treats chains as independent samples.
+    treats chains as independent samples. A tau longer than the trajectory
+    is warned about: the fit then extrapolates a decay the run never saw.
     """
     per_chain = _time_correlation(compute_rouse_modes(trajectory, modes))  # (lags, chains, modes)
     n_chains = per_chain.shape[1]
@@ -124,6 +126,10 @@ def rouse_relaxation_times(trajectory, timestep_ps: float, modes) -> list[Estima
                                   for k in range(n_chains)])
         error = math.sqrt((n_chains - 1) / n_chains * np.sum((leave_one_out - leave_one_out.mean()) ** 2))
         estimates.append(Estimate(tau, error))
+        if tau > lags[-1]:
+            warnings.warn(f"the Rouse time of mode {list(np.atleast_1d(modes))[m]} is fitted at {tau:.4g} ps, "
+                          f"{tau / lags[-1]:.3g}x the trajectory's {lags[-1]:.4g} ps: the fit extrapolates a decay "
+                          f"the run never saw; run several tau long", stacklevel=2)
     return estimates
 
 

@@ -74,5 +74,6 @@ class KernelStateReporter:
         self._out.close()
 
     def __del__(self):
-        if not self._out.closed:
-            self._out.close()
+        out = getattr(self, "_out", None)  # absent when __init__ refused its arguments
+        if out is not None and not out.closed:
+            out.close()

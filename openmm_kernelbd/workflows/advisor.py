@@ -17,6 +17,11 @@ Outcomes depend on the reduced compressibility kt_r, Nc and dt/dt_crit (MODEL.md
 section 1), so a user's fluid is matched to the chart scene of nearest kt_r, and the
 time step is that fraction of the fluid's own predicted dt_crit.
 
+The chart was measured at a few kt_r, Nc and dt/dt_crit only. ``chart_position``
+places a fluid (and, optionally, a setting) among them; the advice says when the
+fluid's kt_r lies outside the measured range, and by what factor, since its
+numbers are then an extrapolation.
+
 A chart row meets a request when, for each quantity, |ratio - 1| plus one standard
 error is within the tolerance: raw values with ``calibrate=False``, calibrated ones
 otherwise (the advice then says which calibration the raw values needed). Among the
@@ -47,6 +52,9 @@ CHART_FIELDS = (
 #: The chart measured by examples/accuracy_speed.py (a copy of docs/accuracy_speed/chart.csv).
 DEFAULT_CHART = Path(__file__).parent.parent / "data" / "chart.csv"
 _QUANTITIES = ("density", "compressibility", "diffusion")
+#: Relative distance within which a value counts as on a measured chart value
+#: (the chart's kt_r carries the EoS constants' rounding).
+ON_CHART = 0.01
 #: Time steps above this fraction of the predicted dt_crit get a stability note.
 CAUTIOUS_FRACTION = 0.6
 
@@ -99,6 +107,33 @@ def pareto_front(rows, calibrated: bool = False) -> list[dict]:
     return [r for r in rows if not dominated(r)]
 
 
+def _place(name: str, value: float, measured) -> str:
+    low, high = min(measured), max(measured)
+    values = ", ".join(f"{v:.3g}" for v in sorted(set(measured)))
+    if low * (1 - ON_CHART) <= value <= high * (1 + ON_CHART):
+        return f"{name} = {value:.3g} lies within the chart's measured {name} ({values})"
+    side, factor = ("below", low / value) if value < low else ("above", value / high)
+    return f"{name} = {value:.3g} lies {factor:.3g}x {side} the chart's measured {name} ({values}): outside the chart"
+
+
+def chart_position(kt_r: float, chart=None, *, n_neighbors: float | None = None, dt_fraction: float | None = None) -> list[str]:
+    """Where a fluid of reduced compressibility ``kt_r`` (and a setting's Nc and dt/dt_crit) lies
+    relative to the chart's measured rows: one line per parameter, saying 'outside the chart'
+    and by what factor where it lies beyond the measured range."""
+    rows = read_chart() if chart is None else chart
+    lines = [_place("kt_r", kt_r, [r["kt_r"] for r in rows])]
+    if n_neighbors is not None:
+        lines.append(_place("Nc", n_neighbors, [r["nc"] for r in rows]))
+    if dt_fraction is not None:
+        lines.append(_place("dt/dt_crit", dt_fraction, [r["dt_fraction"] for r in rows]))
+    return lines
+
+
+def outside_chart(lines) -> bool:
+    """Whether any line of ``chart_position`` places a value outside the chart."""
+    return any("outside the chart" in line for line in lines)
+
+
 @dataclass(frozen=True)
 class Request:
     """Tolerances on |ratio - 1|, and whether Cw and C_zeta calibration is acceptable."""
@@ -123,9 +158,14 @@ class Advice:
     needs_cw: bool
     needs_c_zeta: bool
     chart_row: dict
+    position: tuple = ()  # chart_position of the fluid's kt_r
 
     def lines(self) -> list[str]:
         r = self.chart_row
+        position = list(self.position)
+        if outside_chart(position):
+            position.append("warning: the fluid lies outside the measured chart; the advice below extrapolates "
+                            "its nearest scene's measurements (extend the chart: examples/accuracy_speed.py)")
         calibrated = self.needs_cw or self.needs_c_zeta
         calibrations = [name for name, needed in (("Cw", self.needs_cw), ("C_zeta", self.needs_c_zeta)) if needed]
         margin = []
@@ -138,7 +178,7 @@ class Advice:
 
         measured = (f"measured on chart scene {r['scene']} (kt_r = {r['kt_r']:.3g}), Cw = 1: n/n_eos = {ratio('density_ratio')}, "
                     f"kappa/kappa_eos = {ratio('compressibility_ratio')}, D/D_E = {ratio('diffusion_ratio')}")
-        lines = margin + [
+        lines = position + margin + [
             f"Nc = {self.n_neighbors:g}, integrator {self.integrator}, dt = {self.timestep.value_in_unit(u.picosecond):.4g} ps "
             f"({self.dt_fraction:g} of the predicted dt_crit)",
             f"calibration needed: {', '.join(calibrations) if calibrations else 'none'}",
@@ -189,4 +229,5 @@ def advise(fluid, friction, request: Request = Request(), chart: list[dict] | No
     _, row, needs_cw, needs_c_zeta = min(candidates, key=lambda c: c[0])
     model = KernelBDModel(fluid, n_neighbors=row["nc"])
     estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction))
-    return Advice(row["nc"], row["integrator"], row["dt_fraction"], row["dt_fraction"] * estimate, needs_cw, needs_c_zeta, row)
+    return Advice(row["nc"], row["integrator"], row["dt_fraction"], row["dt_fraction"] * estimate, needs_cw, needs_c_zeta, row,
+                  tuple(chart_position(kt_r, rows)))
