@@ -50,8 +50,9 @@ from openmm_kernelbd.workflows.measure import measure_run
 #: The small system of every case: 200 particles of the Table 1 melt, Nc = 32.
 N, NC = 200, 32
 #: A ``kernelbd run`` of that system: 200 steps, checkpoints at 100 and 200.
-RUN = ["run", "--particles", str(N), "--nc", str(NC), "--steps", "200", "--report", "10", "--frames", "20",
-       "--platform", "Reference", "--no-progress", "--nvt", "--checkpoint-every", "100"]  # fmt: skip
+NPT_RUN = ["run", "--particles", str(N), "--nc", str(NC), "--steps", "200", "--report", "10", "--frames", "20",
+           "--platform", "Reference", "--no-progress", "--checkpoint-every", "100", "--kappa-steps", "0"]  # fmt: skip
+RUN = [*NPT_RUN, "--nvt"]
 #: Multiples of the linear-stability estimate run under the guard (fast ones first).
 TIMESTEP_FACTORS = (100.0, 1e6, 2.0, 5.0, 10.0, 1e4, 1e9)
 FAST_FACTORS = (100.0, 1e6)
@@ -212,7 +213,7 @@ def checkpoint_in_missing_folder(work):
 
 def sigkill_then_resume(work: Path, name: str, extra: list) -> Outcome:
     folder = work / name
-    args = [*RUN, "--steps", 300, "--checkpoint-every", 150, *extra, "--out", folder]
+    args = [*NPT_RUN, "--steps", 300, "--checkpoint-every", 150, *extra, "--out", folder]
     killed = subprocess.run([sys.executable, __file__, "--kill-at", "230", *map(str, args)], capture_output=True, text=True)
     if killed.returncode != -signal.SIGKILL:
         return Outcome(False, f"the run did not die by SIGKILL (exit {killed.returncode}): {killed.stderr[-300:]}")
@@ -222,7 +223,7 @@ def sigkill_then_resume(work: Path, name: str, extra: list) -> Outcome:
     detail = ""
     if ok and "--nvt" in extra:
         whole = work / f"{name}-whole"
-        kernelbd(*RUN, "--steps", 300, "--checkpoint-every", 150, *extra, "--out", whole)
+        kernelbd(*NPT_RUN, "--steps", 300, "--checkpoint-every", 150, *extra, "--out", whole)
         same = (whole / "state.csv").read_text() == (folder / "state.csv").read_text()
         ok = ok and same
         detail = "; state.csv identical, digit for digit, to the uninterrupted run's"
@@ -265,15 +266,16 @@ def full_disk(work: Path, name: str, limit: int, needle: str, resumable_from: in
                    lost if resumed else "")
 
 
-@case("disk", "full disk while writing the trajectory (file-size limit 40 kB)", fast=False)
+@case("disk", "full disk while writing the trajectory (file-size limit 20 kB)", fast=False)
 def full_disk_trajectory(work):
-    # 200 particles: a 27 kB checkpoint, 2.5 kB per DCD frame: the 16th frame (step 320) fails, after the checkpoint at 300
-    return full_disk(work, "full-dcd", 40_000, "File too large", 300)
+    # 200 particles: a 12 kB checkpoint, 2.4 kB per DCD frame: the 8th frame (step 160) fails, after the checkpoint at 100
+    return full_disk(work, "full-dcd", 20_000, "File too large", 100)
 
 
-@case("disk", "full disk at the first checkpoint (file-size limit 20 kB)", fast=False)
-def full_disk_checkpoint(work):
-    return full_disk(work, "full-chk", 20_000, "could not save the checkpoint", None)
+@case("disk", "full disk from the start (file-size limit 10 kB)", fast=False)
+def full_disk_start(work):
+    # topology.pdb (16 kB) is the first file past the limit: written before the first step
+    return full_disk(work, "full-start", 10_000, "File too large", None)
 
 
 # -- the guard ------------------------------------------------------------------

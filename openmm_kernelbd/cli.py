@@ -161,7 +161,8 @@ def main(argv=None) -> int:
         try:
             return advise_scene(args) if args.command == "advise" else run_scene(args)
         except (ValueError, TypeError, SimulationBlowUp, OSError, MemoryError, openmm.OpenMMException) as error:
-            print(f"kernelbd: error: {' '.join(str(error).split())}", file=sys.stderr)
+            where = f"writing {error.filename or 'the run files'} failed: " if isinstance(error, OSError) and error.strerror else ""
+            print(f"kernelbd: error: {where}{' '.join(str(error).split())}", file=sys.stderr)
             return 2
 
 

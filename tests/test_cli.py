@@ -13,9 +13,13 @@ from openmm_kernelbd.workflows.measure import read_state
 from reference import KG_M3, densities
 
 
-def test_quick_default_scene_writes_its_outputs(tmp_path, capsys):
+def test_quick_default_scene_writes_its_outputs(tmp_path, capfd):
     assert main(["run", "--quick", "--no-progress", "--out", str(tmp_path)]) == 0
-    printed = capsys.readouterr().out
+    captured = capfd.readouterr()  # file descriptors 1 and 2: what C code prints too
+    printed = captured.out
+    assert "dcdplugin" not in printed  # mdtraj's DCD reader prints these lines from C
+    assert "Traceback" not in captured.err
+    assert all(line.startswith("kernelbd: warning: ") for line in captured.err.splitlines())  # one line each, no source
     for name in ("state.csv", "trajectory.dcd", "topology.pdb", "summary.png", "summary.txt"):
         assert (tmp_path / name).stat().st_size > 0
     # The README's way to load the run: the PDB gives the topology and the box.

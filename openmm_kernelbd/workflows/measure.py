@@ -182,7 +182,9 @@ def measure_run(
         simulation.reporters.remove(reporter)
         simulation.reporters.remove(trajectory)
         reporter.close()
-        del trajectory  # DCDReporter has no close(); dropping the last reference closes the file
+        with contextlib.suppress(OSError):  # a failed flush (a full disk): the run's own error says so, no __del__ traceback
+            trajectory._out.close()  # DCDReporter has no close()
+        del trajectory
     measurement = analyse_run(model, dynamics, n_particles, n_eos, state_csv, dcd, frame_interval, out / "summary.png" if plot else None)
     if compressibility_steps:
         slope = nvt_pressure_slope(model, dynamics, n_particles, compressibility_steps, seed=seed, platform=platform,
