@@ -117,8 +117,9 @@ def run(
                 simulation.step(chunk)
             except openmm.OpenMMException as error:
                 if "allocation failed" in str(error).lower():  # not a blow-up: the box or N is too large for memory
+                    detail = str(error).strip("(),'\" ")  # the numba force's message arrives as a tuple's repr
                     raise MemoryError(f"OpenMM could not allocate memory between steps {start} and {start + chunk} "
-                                      f"({error}): the box or the particle count is too large for this machine") from error
+                                      f"({detail}): the box or the particle count is too large for this machine") from error
                 if not _broken(simulation):
                     raise
                 raise SimulationBlowUp(
