@@ -36,6 +36,7 @@ import openmm.app as app
 import openmm.unit as u
 
 from . import units
+from .terms import LammpsPart, Term
 
 #: <R^2>_0/M of polyethylene melt at 413 K [Angstrom^2 mol/g] (from SANS):
 #: L. J. Fetters, D. J. Lohse, D. Richter, T. A. Witten, A. Zirkel,
@@ -130,6 +131,39 @@ def entropic_spring_force(n_particles: int, chain_length: int, bond_length: floa
     for i, j in bond_pairs(n_particles, chain_length):
         force.addBond(int(i), int(j), 0.0, k)
     return force
+
+
+class ChainSprings(Term):
+    """The entropic springs of linear chains as a ``terms.Term``; the builder makes it from
+    ``create_system(..., chain_length=Nb, bond_length=b)`` (Nb > 1), b in nm."""
+
+    name = "chain springs (chain_length=, bond_length=)"
+    structured = True  # intrachain correlations lift S(k) above an ideal gas's
+
+    def __init__(self, chain_length: int, bond_length: float):
+        self.chain_length, self.bond_length = int(chain_length), float(bond_length)
+
+    def _k(self, kT: float) -> float:
+        return spring_constant(self.bond_length, kT)
+
+    def forces(self, build):
+        return [entropic_spring_force(build.n_particles, self.chain_length, self.bond_length, build.model.fluid.kT)]
+
+    def stiffness_bound(self, model, number_density, k, w_hat):
+        # the stiffest Rouse mode (neighbours moving apart) has per-particle stiffness 4 k = 12 kT/b^2
+        return 0.0, 4.0 * self._k(model.fluid.kT)
+
+    def virial(self, build, positions, box, cw):
+        pairs = bond_pairs(build.n_particles, self.chain_length)
+        d = positions[pairs[:, 0]] - positions[pairs[:, 1]]  # bonds are not periodic: chains are whole
+        return -self._k(build.model.fluid.kT) * np.einsum("pa,pb->ab", d, d) / float(np.prod(box))
+
+    def lammps(self, build):
+        k = self._k(build.model.fluid.kT)
+        return LammpsPart(bonds=tuple((int(i), int(j), 0.0, k) for i, j in bond_pairs(build.n_particles, self.chain_length)))
+
+    def describe(self):
+        return f"chains of {self.chain_length}, b={self.bond_length:.4g} nm"
 
 
 def add_chain_topology(topology: app.Topology, n_particles: int, chain_length: int) -> app.Topology:

@@ -24,6 +24,7 @@ from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .reduced import ReducedUnits
 from .stability.estimate import warn_near_critical
+from .terms import Build, Term, check_needs, species_per_particle
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,11 @@ class KernelBDModel:
         Kernel renormalisation Cw (eq 27); a global parameter of the force.
     kernel : PolynomialKernel
         Lucy's kernel by default.
+    terms : tuple of terms.Term
+        Terms beside the EoS given as objects (``terms.py``); the keywords
+        below make the same objects (``forces.TERMS`` registers them), and
+        ``model.terms`` holds them all. The model's attribute of a keyword
+        (``model.chi``) reads the value it was given.
     square_gradient : Quantity [energy * length^5], optional
         kappa_SG of the square-gradient term (MODEL.md eq 3), added to every
         System as its own force (``forces.square_gradient``, numba) when given;
@@ -95,7 +101,7 @@ class KernelBDModel:
     """
 
     def __init__(self, fluid: Fluid, *, n_neighbors=None, cutoff=None, cw: float = 1.0, kernel: PolynomialKernel = LUCY,
-                 square_gradient=None, chi: float = 0.0, wall=None):
+                 terms: tuple = (), **term_keywords):
         if not isinstance(fluid, Fluid):
             raise TypeError(f"fluid must be a Fluid, got {fluid!r}")
         if (n_neighbors is None) == (cutoff is None):
@@ -116,24 +122,45 @@ class KernelBDModel:
         else:
             self.rc = units.positive(cutoff, "cutoff", units.length, "the cutoff")
         self.n_neighbors = neighbors_from_cutoff(self.rc, n_r)
-        self.square_gradient = square_gradient
-        self.kappa_sg = None  # kJ/mol nm^5
-        if square_gradient is not None:
-            from .forces.square_gradient import kappa_sg_value
+        self.terms = self._make_terms(tuple(terms), term_keywords)
 
-            value = kappa_sg_value(square_gradient, "square_gradient")
-            self.kappa_sg = value if value > 0 else None  # kappa_SG = 0 adds no force
-        from .forces.chi import check_chi
+    def _make_terms(self, terms: tuple, keywords: dict) -> tuple:
+        """The model's terms: those given as objects, then one per term keyword (``forces.TERMS``)."""
+        unknown = sorted(set(keywords) - set(forces.TERMS))
+        if unknown:
+            raise TypeError(f"KernelBDModel got unknown keyword(s) {', '.join(unknown)}; "
+                            f"the term keywords are {', '.join(forces.TERMS)} (or terms=(...))")
+        made = list(terms)
+        for keyword, value in keywords.items():
+            term = forces.TERMS[keyword].term(value)
+            if term is not None:
+                made.append(term)
+        for term in made:
+            if not isinstance(term, Term):
+                raise TypeError(f"terms must be terms.Term objects, got {term!r}")
+            if sum(type(other) is type(term) for other in made) > 1:
+                raise ValueError(f"the model has the {term.name} twice")
+            term.check(self)
+        return tuple(made)
 
-        self.chi = check_chi(chi)
-        if wall is not None:
-            from .forces.wall import FlatWall
+    def __getattr__(self, name):
+        # model.chi, model.wall, model.square_gradient: the value the keyword was given, or
+        # what it reads without the term (forces.TERMS), without the model knowing the names
+        keywords = forces.TERMS
+        if name in keywords and "terms" in self.__dict__:
+            term = self.term(name)
+            return keywords[name].absent if term is None else term.keyword_value
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
-            if not isinstance(wall, FlatWall):
-                raise TypeError(f"wall must be a forces.wall.FlatWall, got {wall!r}")
-            if 2.0 * wall.h < self.rc:
-                raise ValueError(f"the wall's thickness 2h = {2 * wall.h:.4g} nm must be at least the kernel range rc = {self.rc:.4g} nm")
-        self.wall = wall
+    def term(self, keyword: str):
+        """The model's term made by ``keyword`` (a name in ``forces.TERMS``), or None."""
+        kind = forces.TERMS[keyword].kind
+        return next((term for term in self.terms if isinstance(term, kind)), None)
+
+    def replace(self, *, fluid: Fluid | None = None, cw: float | None = None) -> "KernelBDModel":
+        """A copy with another fluid or Cw and the same kernel, range and terms (what calibration changes)."""
+        return KernelBDModel(self.fluid if fluid is None else fluid, cutoff=self.cutoff, cw=self.cw if cw is None else cw,
+                             kernel=self.kernel, terms=self.terms)
 
     @classmethod
     def from_reduced(
@@ -184,9 +211,7 @@ class KernelBDModel:
         return (
             f"KernelBDModel({self.fluid.eos!r}, m={self.fluid.mass} Da, T={self.fluid.kelvin} K, "
             f"Nc={self.n_neighbors:.6g}, rc={self.rc:.6g} nm, Cw={self.cw}"
-            + ("" if self.kappa_sg is None else f", kappa_SG={self.kappa_sg:.6g} kJ/mol nm^5")
-            + ("" if self.chi == 0 else f", chi={self.chi:.6g}")
-            + ("" if self.wall is None else f", {self.wall!r}")
+            + "".join(f", {term.describe()}" for term in self.terms)
             + ")"
         )
 
@@ -234,30 +259,36 @@ class KernelBDModel:
         implementation = forces.backend(backend)
         if threads is not None and not implementation.takes_threads:
             raise ValueError(f"threads is the numba backend's thread count; the {backend} backend uses the platform's 'Threads' property")
+        build = self.build(n_particles, edges, backend=backend, threads=threads, chain_length=chain_length,
+                           bond_length=b, species=species, workflow="create_system")
         system = openmm.System()
         system.setDefaultPeriodicBoxVectors(*boxes.vectors(edges))
         for _ in range(n_particles):
             system.addParticle(self.fluid.mass)
-        system.addForce(implementation.build(self, n_particles, threads))
-        if self.kappa_sg is not None:
-            from .forces.square_gradient import square_gradient_force
-
-            system.addForce(square_gradient_force(self.kernel, self.rc, self.square_gradient, self.cw, threads))
-        if b is not None:
-            system.addForce(chains.entropic_spring_force(n_particles, chain_length, b, self.fluid.kT))
-        if species is not None or self.chi != 0:
-            from .forces.chi import add_chi_force, species_per_particle
-
-            if species is None:
-                raise ValueError(f"the model has chi = {self.chi:g}: give species=labels (0 for A, 1 for B) to create_system")
-            add_chi_force(system, self, species_per_particle(species, n_particles, chain_length), backend, threads)
-        if self.wall is not None:
-            from .forces.wall import wall_force
-
-            if not 2.0 * self.wall.h + 2.0 * self.rc < edges[2]:
-                raise ValueError(f"the box's z edge {edges[2]:.4g} nm must exceed the solid's 2h = {2 * self.wall.h:.4g} nm plus 2 rc")
-            system.addForce(wall_force(self, self.wall, n_particles))
+        build.force_terms[system.addForce(implementation.build(self, n_particles, threads))] = None
+        for term in build.terms:
+            for force in term.forces(build):
+                build.force_terms[system.addForce(force)] = term
+        system.kernelbd_build = build  # what the workflows read (terms.build_of)
         return system
+
+    def build(self, n_particles: int, box_length, *, backend: str = "customgb", threads: int | None = None,
+              chain_length: int = 1, bond_length=None, species=None, workflow: str = "create_system") -> Build:
+        """The ``terms.Build`` of a System: every term in it (the model's, and chain springs for chains).
+
+        Checks that each term gets what it needs (``workflow`` names the caller
+        in the error). ``box_length`` a Quantity (``box.edges``) or the edges
+        in nm; ``bond_length`` in nm or a Quantity.
+        """
+        check_needs(self.terms, workflow, species=species, chain_length=chain_length)
+        terms = self.terms
+        b = None
+        if chain_length > 1:
+            b = units.length(bond_length, "bond_length") if u.is_quantity(bond_length) else float(bond_length)
+            terms = (chains.ChainSprings(chain_length, b), *terms)
+        labels = None if species is None else species_per_particle(species, n_particles, chain_length)
+        edges = box_length if isinstance(box_length, np.ndarray) else boxes.edges(box_length)
+        return Build(self, n_particles, edges, backend, threads, chain_length, b, labels, terms)
 
     def create_topology(self, n_particles: int, box_length, *, chain_length: int = 1) -> app.Topology:
         """One residue and one element-less atom per particle, for reporters and mdtraj.
@@ -363,10 +394,6 @@ def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: in
     if positions.shape != (n_particles, 3) or not np.all(np.isfinite(positions)):
         raise ValueError(f"positions must be 'lattice', 'random' or finite coordinates of shape ({n_particles}, 3) in nm, got shape {positions.shape}")
     return positions
-
-
-#: Names of the EoS-force implementations (``forces.BACKENDS``), kept for callers of the builder.
-BACKENDS = tuple(forces.BACKENDS)
 
 
 def _check_count(n_particles) -> None:

@@ -9,7 +9,9 @@ the configurational part comes from the energy:
 - ``virial_pressure``: the pair virial of MODEL.md section 3. The force on i
   from j is ``F_ij = -Cw (f'(n_i) + f'(n_j)) w'(r_ij) r_ij/r_ij`` with
   ``f' = P_ex/n^2``, so ``P_ab = N kT/V delta_ab + (1/V) sum_{i<j} r_ij,a F_ij,b``.
-  The full tensor is returned (interfaces need its anisotropy).
+  The full tensor is returned (interfaces need its anisotropy). It is the
+  EoS part only; ``pressure_tensor`` adds every term of a built System
+  (``terms.Term.virial``).
 - ``pressure_by_volume_scaling``: ``-dA/dV`` by central differences of the
   Context's energy under an affine scaling of box and positions. Slower, but
   independent of the virial algebra; tests check the two against each other.
@@ -38,6 +40,26 @@ def virial_pressure(model, positions, box_lengths) -> np.ndarray:
     volume = float(np.prod(box))
     tensor = np.einsum("p,pa,pb->ab", scalar, d, d) / volume
     return tensor + np.eye(3) * len(positions) * fluid.kT / volume
+
+
+def pressure_tensor(build, positions, box_lengths, cw: float | None = None) -> np.ndarray:
+    """The full pressure tensor [kJ/mol/nm^3], (3, 3), of a System's configuration: EoS, ideal and every term.
+
+    ``build`` is the System's ``terms.Build`` (``terms.build_of(simulation)``);
+    positions [nm] as the Context holds them (unwrapped), an orthorhombic box
+    [nm]; ``cw`` the Context's Cw (default the model's). A term without a
+    virial is refused by name (``terms.TermNotSupported``).
+    """
+    from .terms import require
+
+    require(build.terms, "virial", "pressure_tensor")
+    model = build.model if cw is None else build.model.replace(cw=cw)
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box_lengths, dtype=float).reshape(3)
+    tensor = virial_pressure(model, positions, box)
+    for term in build.terms:
+        tensor = tensor + term.virial(build, positions, box, model.cw)
+    return tensor
 
 
 def pressure_by_volume_scaling(context, model, relative_step: float = 1e-5) -> float:

@@ -199,7 +199,7 @@ def test_the_term_is_added_only_when_asked():
     assert FORCE_NAME not in names
     model, _ = blend(chi=1.0)
     assert FORCE_NAME not in [f.getName() for f in model.create_system(100, 10 * u.nanometer, species=np.zeros(100, int)).getForces()]
-    with pytest.raises(ValueError, match="chi = 1: give species"):
+    with pytest.raises(ValueError, match="chi term .*needs species"):
         model.create_system(100, 10 * u.nanometer)
     with pytest.raises(ValueError, match="0 \\(A\\) or 1 \\(B\\)"):
         model.create_system(100, 10 * u.nanometer, species=np.full(100, 2))

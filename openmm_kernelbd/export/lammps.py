@@ -59,6 +59,7 @@ import openmm.unit as u
 
 from .. import units
 from ..forces import CW
+from ..terms import build_of, require
 
 KJ_PER_KCAL = 4.184  # LAMMPS units real: kcal/mol (thermochemical calorie)
 ANGSTROM_PER_NM = 10.0
@@ -83,7 +84,7 @@ TRAJECTORY, FORCES = "trajectory.lammpstrj", "forces.dump"
 ELEMENT = "P"
 
 #: System forces that LAMMPS input can express.
-_KNOWN_FORCES = (openmm.CustomGBForce, openmm.HarmonicBondForce, openmm.MonteCarloBarostat)
+_KNOWN_FORCES = (openmm.HarmonicBondForce, openmm.MonteCarloBarostat)  # that may be added by hand
 
 
 # -- the setfl table ---------------------------------------------------------------
@@ -237,10 +238,10 @@ def _box_nm(state) -> np.ndarray:
     return np.diag(vectors).copy()
 
 
-def _bonds(system) -> list[tuple[int, int, float, float]]:
-    """(i, j, r0 [nm], k [kJ/mol/nm^2]) of every HarmonicBondForce bond in ``system``."""
+def _bonds(forces) -> list[tuple[int, int, float, float]]:
+    """(i, j, r0 [nm], k [kJ/mol/nm^2]) of every bond of the HarmonicBondForces among ``forces``."""
     bonds = []
-    for force in system.getForces():
+    for force in forces:
         if isinstance(force, openmm.HarmonicBondForce):
             for b in range(force.getNumBonds()):
                 i, j, r0, k = force.getBondParameters(b)
@@ -352,8 +353,11 @@ def write_lammps(simulation, model, dynamics, folder, *, frame_interval: int = 1
         raise TypeError(f"dynamics must be a BrownianDynamics, got {dynamics!r}")
     if dynamics.integrator != "euler":
         raise ValueError(f"LAMMPS fix brownian is the Euler-Maruyama scheme; got integrator {dynamics.integrator!r}")
-    for force in simulation.system.getForces():
-        if not isinstance(force, _KNOWN_FORCES) and type(force).__name__ != "PythonForce":
+    build = build_of(simulation)
+    require(build.terms, "lammps", "write_lammps", "the export has no LAMMPS counterpart for it")
+    by_hand = [force for index, force in enumerate(simulation.system.getForces()) if index not in build.force_terms]
+    for force in by_hand:  # forces added to the System outside the model's terms
+        if not isinstance(force, _KNOWN_FORCES):
             raise ValueError(f"write_lammps cannot express the System's {type(force).__name__} in LAMMPS input")
     for name, value in (("frame_interval", frame_interval), ("thermo_interval", thermo_interval)):
         if not (isinstance(value, int) and value > 0):
@@ -364,7 +368,8 @@ def write_lammps(simulation, model, dynamics, folder, *, frame_interval: int = 1
     positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
     box = _box_nm(state)
     cw = float(simulation.context.getParameters()[CW])
-    bonds = _bonds(simulation.system)
+    parts = [term.lammps(build) for term in build.terms]
+    bonds = [bond for part in parts for bond in part.bonds] + _bonds(by_hand)
     write_data(folder / DATA, positions, box, model.fluid.mass, bonds)
     rho_max = write_setfl(folder / TABLE, model, n_r, n_rho, cw=cw)
     barostat = ""
@@ -377,6 +382,7 @@ def write_lammps(simulation, model, dynamics, folder, *, frame_interval: int = 1
         barostat = (f"fix barostat all press/berendsen iso {atm!r} {atm!r} {damping!r} modulus {modulus!r}\n"
                     "fix_modify barostat press thermo_press\n")  # fmt: skip
     bond_lines = "bond_style harmonic\nspecial_bonds lj/coul 1.0 1.0 1.0\n" if bonds else ""
+    bond_lines += "".join(part.commands for part in parts)
     text = INPUT_TEMPLATE.format(
         model=repr(model), ensemble="NPT (fix press/berendsen)" if barostat else "NVT",
         dt_ps=dynamics.dt, zeta=dynamics.zeta, kelvin=model.fluid.kelvin,

@@ -10,9 +10,14 @@ numba       compiled cell-list passes in an              every platform, but
             ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
 ==========  ===========================================  ==================
 
-Opt-in terms live beside them: the square-gradient term
-(``square_gradient.py``, numba only). ``cell_pass.py`` is the pair pass that
-the two numba forces share. numba is imported only when a numba force is built.
+The opt-in terms live beside them, one module each, every one a
+``terms.Term`` (the protocol of ``terms.py``): the square gradient
+(``square_gradient.py``), chi (``chi.py``, with its numba pass in
+``chi_numba.py``) and the flat wall (``wall.py``); chain springs are
+``chains.ChainSprings``. ``TERMS`` registers the ``KernelBDModel`` keyword
+that makes each one; it is the only place that names them. ``cell_pass.py``
+is the pair pass the three numba forces share. numba is imported only when
+a numba force or term is built.
 """
 
 from __future__ import annotations
@@ -54,6 +59,33 @@ BACKENDS = {
 }
 
 
+@dataclass(frozen=True)
+class TermKeyword:
+    """A ``KernelBDModel`` keyword that makes a term: ``kind.from_keyword(value)`` returns the Term or None."""
+
+    module: str  #: the module holding the term's class, relative to ``forces``
+    name: str  #: the term's class there
+    absent: object = None  #: what ``model.<keyword>`` reads when the model has no such term
+
+    @property
+    def kind(self) -> type:
+        from importlib import import_module
+
+        return getattr(import_module(self.module, __name__), self.name)
+
+    def term(self, value):
+        return self.kind.from_keyword(value)
+
+
+#: The term keywords of ``KernelBDModel`` (``KernelBDModel(fluid, ..., chi=0.1)``). Adding a
+#: term is one module and one line here.
+TERMS = {
+    "square_gradient": TermKeyword(".square_gradient", "SquareGradient"),
+    "chi": TermKeyword(".chi", "Chi", absent=0.0),
+    "wall": TermKeyword(".wall", "FlatWall"),
+}
+
+
 def numba_available() -> bool:
     try:
         import numba  # noqa: F401
@@ -73,4 +105,4 @@ def backend(name: str) -> Backend:
     return BACKENDS[name]
 
 
-__all__ = ["BACKENDS", "Backend", "CW", "backend", "default_backend", "kernel_density_force", "numba_available"]
+__all__ = ["BACKENDS", "Backend", "CW", "TERMS", "TermKeyword", "backend", "default_backend", "kernel_density_force", "numba_available"]

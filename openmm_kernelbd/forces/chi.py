@@ -16,9 +16,9 @@ Two implementations of the same energy:
 
 - ``chi_force``: an ``openmm.CustomNonbondedForce`` with one interaction
   group (A x B); every platform runs it (single precision on CPU/OpenCL/CUDA).
-- ``chi_numba.chi_python_force``: numba over the shared cell pass
-  (``cell_pass``) in an ``openmm.PythonForce``, double precision, for the
-  numba backend.
+- ``chi_python_force``: numba over the shared cell pass (``cell_pass``,
+  the compiled pass in ``chi_numba``) in an ``openmm.PythonForce``, double
+  precision, for the numba backend.
 
 Both declare the global parameters ``Cw`` (shared with the EoS force: OpenMM
 lets several forces declare one global parameter when the defaults agree) and
@@ -35,32 +35,11 @@ import openmm.unit as u
 
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
-from .customgb import CW
-
-#: Name of the global parameter holding chi (dimensionless).
-CHI = "chi"
+from ..terms import Term, species_per_particle  # noqa: F401  (species_per_particle: kept importable here)
+from .customgb import CHI, CW
 
 #: Name of the force in the System.
 FORCE_NAME = "FloryHugginsChi"
-
-
-def species_per_particle(species, n_particles: int, chain_length: int = 1) -> np.ndarray:
-    """Labels 0 (A) / 1 (B) per particle, int array (n_particles,).
-
-    ``species`` holds one label per particle, or, for chains of
-    ``chain_length`` > 1, one per chain (each chain is one species).
-    """
-    labels = np.asarray(species)
-    n_chains = n_particles // chain_length
-    if labels.ndim != 1 or len(labels) not in (n_particles, n_chains):
-        expected = f"{n_particles} (one per particle)" + (f" or {n_chains} (one per chain)" if chain_length > 1 else "")
-        raise ValueError(f"species must be a 1-D sequence of {expected} labels, got shape {labels.shape}")
-    if not np.all((labels == 0) | (labels == 1)):
-        raise ValueError(f"species labels must be 0 (A) or 1 (B), got the values {sorted(set(np.unique(labels).tolist()))}")
-    labels = labels.astype(np.int64)
-    if len(labels) != n_particles:
-        labels = np.repeat(labels, chain_length)
-    return labels
 
 
 def chi_prefactor(fluid) -> float:
@@ -94,22 +73,59 @@ def chi_force(fluid, kernel: PolynomialKernel, cutoff: float, chi: float, specie
     return force
 
 
-def add_chi_force(system: openmm.System, model, species, backend: str, threads: int | None = None):
-    """Append the model's chi force to ``system`` for ``backend`` ('customgb' or 'numba'); return its index.
+def chi_python_force(fluid, kernel: PolynomialKernel, cutoff: float, chi: float, species, cw: float = 1.0,
+                     threads: int | None = None) -> openmm.PythonForce:
+    """An ``openmm.PythonForce`` computing the same E_chi as ``chi_force``, with numba in double precision."""
+    from .chi_numba import ChiComputation  # numba only when asked for
 
-    Nothing is added (None returned) when the model's chi is 0 or one species is absent.
+    computation = ChiComputation(kernel, cutoff, species, chi_prefactor(fluid), threads)
+    force = openmm.PythonForce(computation, {CHI: check_chi(chi), CW: float(cw)})
+    force.setName(FORCE_NAME)
+    force.setUsesPeriodicBoundaryConditions(True)
+    return force
+
+
+class Chi(Term):
+    """The chi term as a ``terms.Term``: ``KernelBDModel(..., chi=chi)`` with ``create_system(..., species=labels)``.
+
+    The force is the ``CustomNonbondedForce`` (every platform) on the
+    customgb backend and the numba twin on the numba backend. A System
+    whose labels hold one species only gets no force (there are no A-B pairs).
     """
-    chi = getattr(model, "chi", 0.0)
-    labels = np.asarray(species)
-    if chi == 0 or labels.min() == labels.max():
-        return None
-    if backend == "numba":
-        from .chi_numba import chi_python_force  # numba only when asked for
 
-        force = chi_python_force(model.fluid, model.kernel, model.rc, chi, labels, model.cw, threads)
-    else:
-        force = chi_force(model.fluid, model.kernel, model.rc, chi, labels, model.cw)
-    return system.addForce(force)
+    name = "chi term (chi=)"
+    needs = frozenset({"species"})
+
+    def __init__(self, chi: float):
+        self.chi = check_chi(chi)
+        if self.chi == 0:
+            raise ValueError("chi = 0 is no chi term: leave chi out")
+        self.keyword_value = self.chi
+
+    @classmethod
+    def from_keyword(cls, value):
+        """The term for ``chi=value``; None for 0 (no force is built)."""
+        return None if check_chi(value) == 0 else cls(value)
+
+    def forces(self, build):
+        model, labels = build.model, build.species
+        if labels.min() == labels.max():
+            return []
+        if build.backend == "numba":
+            return [chi_python_force(model.fluid, model.kernel, model.rc, self.chi, labels, model.cw, build.threads)]
+        return [chi_force(model.fluid, model.kernel, model.rc, self.chi, labels, model.cw)]
+
+    def stiffness_bound(self, model, number_density, k, w_hat):
+        # the off-diagonal density-composition coupling c n k^2 w^ sqrt(phi_A phi_B) is at most
+        # |c| n k^2 |w^|/2 over every composition and sign of chi (docs/theory.md, stability)
+        c = abs(self.chi) * chi_prefactor(model.fluid) * model.cw
+        return 0.5 * c * number_density * k**2 * np.abs(w_hat), 0.0
+
+    def virial(self, build, positions, box, cw):
+        return chi_virial(build.model, build.species, positions, box, chi=self.chi, cw=cw)
+
+    def describe(self):
+        return f"chi={self.chi:.6g}"
 
 
 # -- numpy analysis -------------------------------------------------------------------------

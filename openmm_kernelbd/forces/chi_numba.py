@@ -1,4 +1,4 @@
-"""The chi term's numba twin: E_chi of ``chi.py`` over the shared cell pass, in an ``openmm.PythonForce``.
+"""The chi term's numba pass: E_chi of ``chi.py`` over the shared cell pass (``chi.chi_python_force`` wraps it).
 
 Pass 1 of ``cell_pass`` caches each pair's displacement d = r_i - r_j (as
 the square-gradient force does); one more compiled pass over that cache sums
@@ -14,14 +14,12 @@ import math
 
 import numba
 import numpy as np
-import openmm
 import openmm.unit as u
 
 from ..box import state_edges
 from ..kernels import PolynomialKernel
 from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
-from .chi import CHI, FORCE_NAME, check_chi, chi_prefactor
-from .customgb import CW
+from .customgb import CHI, CW
 
 
 @jit(parallel=True)
@@ -101,13 +99,3 @@ class ChiComputation(CellPairPass):
             forces = unsort_forces(forces, order)
         scale = chi * self.prefactor * cw
         return scale * float(energies.sum()), scale * forces
-
-
-def chi_python_force(fluid, kernel: PolynomialKernel, cutoff: float, chi: float, species, cw: float = 1.0,
-                     threads: int | None = None) -> openmm.PythonForce:
-    """An ``openmm.PythonForce`` computing the same E_chi as ``chi.chi_force``, with numba in double precision."""
-    computation = ChiComputation(kernel, cutoff, species, chi_prefactor(fluid), threads)
-    force = openmm.PythonForce(computation, {CHI: check_chi(chi), CW: float(cw)})
-    force.setName(FORCE_NAME)
-    force.setUsesPeriodicBoundaryConditions(True)
-    return force

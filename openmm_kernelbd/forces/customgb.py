@@ -28,6 +28,9 @@ from ..kernels import PolynomialKernel
 #: Name of the global parameter that renormalises the kernel (eq 27).
 CW = "Cw"
 
+#: Name of the global parameter holding the chi term's chi (``chi.py``, both of its backends).
+CHI = "chi"
+
 
 def kernel_density_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: float, cw: float = 1.0) -> openmm.CustomGBForce:
     """A CustomGBForce for ``fluid`` with ``kernel`` of range ``cutoff`` [nm].

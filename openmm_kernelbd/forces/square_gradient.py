@@ -74,6 +74,7 @@ from ..box import state_edges
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
 from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
+from ..terms import Term
 from .customgb import CW
 
 #: Internal unit of kappa_SG: kJ/mol nm^5 (molar), the SG energy per unit |grad n|^2 and volume.
@@ -340,3 +341,48 @@ def square_gradient_virial(model, kappa_sg, positions, box_lengths, cw: float | 
     scalar = (dadn[i] + dadn[j]) * g + t * np.einsum("pa,pa->p", d, v)
     pair_force = -cw * (g[:, None] * v + scalar[:, None] * d)  # F_ij, module docstring
     return np.einsum("pa,pb->ab", d, pair_force) / float(np.prod(box))
+
+
+# -- the term ------------------------------------------------------------------------------
+
+
+class SquareGradient(Term):
+    """The square-gradient term as a ``terms.Term``: ``KernelBDModel(..., square_gradient=kappa_SG)``.
+
+    ``kappa_sg`` is a Quantity [energy length^5] > 0 (per molecule, J m^5, or
+    molar, kJ/mol nm^5). The force is the numba ``PythonForce`` on every
+    backend and platform (it runs on the host).
+    """
+
+    name = "square-gradient term (square_gradient=kappa_SG)"
+
+    def __init__(self, kappa_sg):
+        self.kappa = kappa_sg_value(kappa_sg, "square_gradient")  # kJ/mol nm^5
+        if self.kappa == 0:
+            raise ValueError("kappa_SG = 0 is no square-gradient term: leave square_gradient out")
+        self.keyword_value = kappa_sg
+
+    @classmethod
+    def from_keyword(cls, value):
+        """The term for ``square_gradient=value``; None for None or 0 (no force is built)."""
+        if value is None or kappa_sg_value(value, "square_gradient") == 0:
+            return None
+        return cls(value)
+
+    def forces(self, build):
+        model = build.model
+        return [square_gradient_force(model.kernel, model.rc, self.kappa * KAPPA_UNIT, model.cw, build.threads)]
+
+    def mode_stiffness(self, model, number_density, k, w_hat):
+        # a density wave of wave number k costs kappa_SG k^2 |Cw w^ rho_k|^2 / 2 on top of the EoS (docs/theory.md)
+        return self.kappa * model.cw**2 * number_density * k**4 * w_hat**2
+
+    def stiffness_bound(self, model, number_density, k, w_hat):
+        # at Cw = 1, like the EoS part of the estimate (stability.estimate)
+        return self.kappa * number_density * k**4 * w_hat**2, 0.0
+
+    def virial(self, build, positions, box, cw):
+        return square_gradient_virial(build.model, self.kappa * KAPPA_UNIT, positions, box, cw)
+
+    def describe(self):
+        return f"kappa_SG={self.kappa:.6g} kJ/mol nm^5"

@@ -42,6 +42,7 @@ import openmm.unit as u
 
 from .. import units
 from ..kernels import PolynomialKernel
+from ..terms import Term
 
 #: Name of the force in the System.
 FORCE_NAME = "FlatWall"
@@ -53,7 +54,7 @@ DEFAULT_STIFFNESS_KT_PER_RC2 = 100.0
 
 
 @dataclass(frozen=True)
-class FlatWall:
+class FlatWall(Term):
     """Settings of a flat solid wall normal to z, centred at z = 0 (module docstring).
 
     Parameters
@@ -83,6 +84,56 @@ class FlatWall:
             value = units._in(self.stiffness, "stiffness", units.ENERGY / units.LENGTH**2)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"the wall stiffness must be positive, got {self.stiffness}")
+
+    # -- the term (terms.Term): ``KernelBDModel(..., wall=FlatWall(...))`` ----------------
+    name = "flat wall (wall=FlatWall)"
+    structured = True  # layering at the surface lifts S(k) above an ideal gas's
+
+    @classmethod
+    def from_keyword(cls, value):
+        if value is None:
+            return None
+        if not isinstance(value, FlatWall):
+            raise TypeError(f"wall must be a forces.wall.FlatWall, got {value!r}")
+        return value
+
+    @property
+    def keyword_value(self):
+        return self
+
+    def check(self, model) -> None:
+        if 2.0 * self.h < model.rc:
+            raise ValueError(f"the wall's thickness 2h = {2 * self.h:.4g} nm must be at least the kernel range rc = {model.rc:.4g} nm")
+
+    def forces(self, build):
+        if not 2.0 * self.h + 2.0 * build.model.rc < build.edges[2]:
+            raise ValueError(f"the box's z edge {build.edges[2]:.4g} nm must exceed the solid's 2h = {2 * self.h:.4g} nm plus 2 rc")
+        return [wall_force(build.model, self, build.n_particles)]
+
+    def stiffness_bound(self, model, number_density, k, w_hat):
+        # acts on each particle alone: k_w + |affinity| kT max|W''|/rc^2 (docs/theory.md)
+        x = np.linspace(0.0, 1.0, 1001)
+        curvature = float(np.max(np.abs(overlap_polynomial(model.kernel).deriv(2)(x))))
+        kT = model.fluid.kT
+        return 0.0, self.stiffness_value(kT, model.rc) + abs(self.affinity) * kT * curvature / model.rc**2
+
+    def virial(self, build, positions, box, cw):
+        # U depends on z through t = |z_mi| - h with h fixed: under a strain of z, dt = |z_mi| d(strain),
+        # so W_zz = -sum U'(t) |z_mi| (the affine scaling that pressure_by_volume_scaling applies)
+        model = build.model
+        z = np.asarray(positions, dtype=float)[:, 2]
+        z_mi = np.abs(z - box[2] * np.round(z / box[2]))
+        t = z_mi - self.h
+        x = t / model.rc
+        slope = overlap_polynomial(model.kernel).deriv(1)(np.clip(x, 0.0, 1.0)) / model.rc
+        slope = np.where((x > 0.0) & (x < 1.0), slope, 0.0)
+        du_dt = self.stiffness_value(model.fluid.kT, model.rc) * np.minimum(t, 0.0) - self.affinity * model.fluid.kT * slope
+        tensor = np.zeros((3, 3))
+        tensor[2, 2] = -float(np.sum(du_dt * z_mi)) / float(np.prod(box))
+        return tensor
+
+    def describe(self):
+        return repr(self)
 
     def stiffness_value(self, kT: float, cutoff: float) -> float:
         """k_w [kJ/mol/nm^2]."""

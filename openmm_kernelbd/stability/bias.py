@@ -93,9 +93,11 @@ def mode_stiffness(model, number_density: float, box_lengths) -> tuple[np.ndarra
     w = np.interp(np.sqrt(k2) * model.rc, q_grid, w_grid)
     fluid = model.fluid
     inverse_kappa = float(fluid.eos.excess_inverse_compressibility(fluid.mass * number_density, fluid.kelvin))
-    # a'' = 1/(kappa_ex n^2) from the EoS, plus kappa_SG k^2 from a square-gradient term
-    curvature = inverse_kappa / number_density**2 + (getattr(model, "kappa_sg", None) or 0.0) * k2
-    beta = model.cw**2 * w**2 * number_density * curvature / fluid.kT
+    # the EoS's a'' = 1/(kappa_ex n^2) gives the mode k the stiffness k^2 Cw^2 w^2 n a''; each term adds its own
+    stiffness = k2 * model.cw**2 * w**2 * inverse_kappa / number_density
+    for term in model.terms:
+        stiffness = stiffness + term.mode_stiffness(model, number_density, np.sqrt(k2), w)
+    beta = stiffness / (k2 * fluid.kT)
     return k2, w, beta
 
 
@@ -135,6 +137,11 @@ def sampling_bias(model, dynamics, n_particles: int, box_length=None, number_den
     The mode sum runs over that box's wave vectors, so a small box's missing
     long waves are missing here too.
     """
+    from ..terms import require
+
+    # the mode sum is over the homogeneous density modes: a term that breaks them (chi's
+    # composition modes, a wall) has no exact stiffness there, and is refused
+    require(model.terms, "mode_stiffness", "sampling_bias", "the predicted bias covers the homogeneous density modes only")
     fluid = model.fluid
     if number_density is None:
         if dynamics.pressure is None:

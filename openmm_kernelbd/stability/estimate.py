@@ -60,33 +60,26 @@ def kernel_stiffness(kernel: PolynomialKernel, gradient_ratio: float = 0.0, chi_
     return float(np.max(q**2 * (transform**2 * (1.0 + gradient_ratio * q**2) + chi_ratio * np.abs(transform))))
 
 
-def bond_stiffness(bond_length: float, kT: float) -> float:
-    """Stiffness of the stiffest Rouse mode, 4 x 3 kT/b^2 [kJ/mol/nm^2], from b [nm] and kT [kJ/mol]."""
-    return 12.0 * kT / bond_length**2
-
-
-def wall_stiffness(model) -> float:
-    """Largest per-particle stiffness of the model's wall [kJ/mol/nm^2]: ``k_w + |affinity| kT max|W''|/rc^2``."""
-    from ..forces.wall import overlap_polynomial
-
-    x = np.linspace(0.0, 1.0, 1001)
-    curvature = float(np.max(np.abs(overlap_polynomial(model.kernel).deriv(2)(x))))
-    wall = model.wall
-    return wall.stiffness_value(model.fluid.kT, model.rc) + abs(wall.affinity) * model.fluid.kT * curvature / model.rc**2
-
-
-def critical_timestep(model, dynamics, number_density: float | None = None, *, bond_length=None):
+def critical_timestep(model, dynamics, number_density: float | None = None, *, bond_length=None, terms=None):
     """Linear-stability estimate of the largest stable Euler step, Quantity in ps.
 
     ``number_density`` [nm^-3] is the state point; by default the EoS density
-    at the dynamics' pressure (the reference density in NVT). The model's
-    square-gradient term, when it has one, stiffens the short density waves
-    and lowers the bound (``kernel_stiffness``), and so does its chi term
-    (``model.chi``, bounded over all compositions). With ``bond_length`` b
-    (Quantity [length]) of chains, the springs' stiffness ``12 kT/b^2`` is
-    added to the kernel's (see the module docstring).
+    at the dynamics' pressure (the reference density in NVT). Every term of
+    the model (``model.terms``, or ``terms`` when given, e.g. a
+    ``terms.Build``'s) adds its stiffness bound (``Term.stiffness_bound``):
+    the square gradient and chi on the kernel's density modes, the wall and
+    springs on each particle. With ``bond_length`` b (Quantity [length]) of
+    chains, their springs' ``12 kT/b^2`` is added (see the module docstring).
+    A term that cannot bound its stiffness is refused by name.
     """
+    from ..chains import ChainSprings
+    from ..terms import require
+
     fluid = model.fluid
+    terms = tuple(model.terms if terms is None else terms)
+    if bond_length is not None and not any(isinstance(term, ChainSprings) for term in terms):
+        terms += (ChainSprings(2, units.length(bond_length, "bond_length")),)
+    require(terms, "stiffness_bound", "critical_timestep")
     if number_density is None:
         if dynamics.pressure is None:
             number_density = fluid.reference_number_density
@@ -100,17 +93,19 @@ def critical_timestep(model, dynamics, number_density: float | None = None, *, b
             f"the EoS has no positive excess stiffness at {number_density:.6g} nm^-3 "
             f"(1/kappa_ex = {inverse_kappa!r} kJ/mol/nm^3): no stability bound"
         )
-    kappa_sg = getattr(model, "kappa_sg", None) or 0.0
-    gradient_ratio = kappa_sg * number_density**2 / (inverse_kappa * model.rc**2)
-    chi = abs(getattr(model, "chi", 0.0) or 0.0)
-    chi_ratio = chi * fluid.kT * model.cw * number_density**2 / (2.0 * fluid.reference_number_density * inverse_kappa)
-    bound = 2.0 * dynamics.zeta * number_density * model.rc**2 / (inverse_kappa * kernel_stiffness(model.kernel, gradient_ratio, chi_ratio))
-    wall = getattr(model, "wall", None)
-    if wall is not None:  # 2 zeta / (K_kernel + K_wall)
-        bound = 1.0 / (1.0 / bound + wall_stiffness(model) / (2.0 * dynamics.zeta))
-    if bond_length is not None:  # 2 zeta / (K_kernel + K_bond)
-        bond_bound = 2.0 * dynamics.zeta / bond_stiffness(units.length(bond_length, "bond_length"), fluid.kT)
-        bound = 1.0 / (1.0 / bound + 1.0 / bond_bound)
+    q, w_hat = kernel_transform(model.kernel)
+    # per-particle stiffness of the density mode k = q/rc in units of the EoS's kappa_ex^-1/(n rc^2):
+    # the EoS gives q^2 w^^2 (module docstring), each term adds its own bound
+    unit = inverse_kappa / (number_density * model.rc**2)
+    modes = q**2 * w_hat**2
+    particle = 0.0
+    for term in terms:
+        term_modes, term_particle = term.stiffness_bound(model, number_density, q / model.rc, w_hat)
+        modes = modes + np.asarray(term_modes) / unit
+        particle += term_particle
+    bound = 2.0 * dynamics.zeta * number_density * model.rc**2 / (inverse_kappa * float(np.max(modes)))
+    if particle:  # 2 zeta / (K_modes + K_particle)
+        bound = 1.0 / (1.0 / bound + particle / (2.0 * dynamics.zeta))
     return bound * u.picosecond
 
 

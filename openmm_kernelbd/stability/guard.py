@@ -98,8 +98,8 @@ class StabilityGuard:
             raise ValueError(f"the guard window must be a positive int, got {window!r}")
         self.model, self.dynamics = model, dynamics
         self.interval, self.window = interval, window
-        if structure_test is None:  # chains: intrachain correlations lift S above 1 in equilibrium
-            structure_test = bond_length is None
+        if structure_test is None:  # chains, walls: their own structure lifts S above 1 in equilibrium
+            structure_test = bond_length is None and not any(term.structured for term in model.terms)
         self.false_alarm, self.density_limit, self.structure_test = false_alarm, density_limit, structure_test
         self.drift_test, self.bond_length, self.energy_rise = drift_test, bond_length, energy_rise
         self._first_energy = None

@@ -36,6 +36,7 @@ from ..fluid import Fluid
 from ..forces import CW
 from .measure import Measurement, measure_run
 from ..model import BrownianDynamics, KernelBDModel
+from ..terms import check_needs
 
 
 @dataclass(frozen=True)
@@ -80,8 +81,16 @@ def calibrate(
     target_density=None,
     target_compressibility=None,
     platform_properties: dict | None = None,
+    chain_length: int = 1,
+    bond_length=None,
+    species=None,
 ):
     """Calibrate ``Cw`` (and, with ``restore_diffusion``, ``C_zeta``) for an NPT scene.
+
+    The calibrated model keeps every term of ``model`` (``model.replace``);
+    ``chain_length``, ``bond_length`` and ``species`` go to every System the
+    calibration builds, as to ``create_simulation``, and a term that needs one
+    of them is refused before anything runs when it is missing.
 
     Each measurement runs ``steps`` steps (equilibration is detected and cut).
     Returns the calibrated model, the calibrated dynamics and a report; run
@@ -110,8 +119,12 @@ def calibrate(
         raise ValueError("Cw calibration targets the EoS density at a pressure: give the dynamics a pressure (NPT)")
     if not (isinstance(max_iterations, int) and max_iterations >= 1):
         raise ValueError(f"max_iterations must be a positive int, got {max_iterations!r}")
+    check_needs(model.terms, "calibrate", species=species, chain_length=chain_length)
     out = Path(out_dir)
     if compressibility:
+        if chain_length != 1 or species is not None:
+            raise ValueError("the joint calibration (compressibility=True) measures through nvt_pressure_slope, which builds "
+                             "unbonded Systems without species: it cannot calibrate chains or a blend; use compressibility=False")
         return _calibrate_jointly(model, dynamics, n_particles, steps, out, target_density=target_density,
                                   target_compressibility=target_compressibility, max_iterations=max_iterations,
                                   restore_diffusion=restore_diffusion, seed=seed, platform=platform,
@@ -119,7 +132,9 @@ def calibrate(
                                   report_interval=report_interval, frame_interval=frame_interval)
     if target_density is not None or target_compressibility is not None:
         raise ValueError("target_density and target_compressibility are the joint calibration's: pass compressibility=True")
-    simulation = model.create_simulation(n_particles, dynamics, seed=seed, platform=platform)
+    system_options = dict(chain_length=chain_length, bond_length=bond_length, species=species)
+    simulation = model.create_simulation(n_particles, dynamics, seed=seed, platform=platform,
+                                         platform_properties=platform_properties, **system_options)
 
     def measure(stage, dyn=dynamics):
         return measure_run(model, dyn, n_particles, steps, out / stage, report_interval=report_interval,
@@ -139,7 +154,7 @@ def calibrate(
         last = measure(f"cw{iteration}")
         history.append((cw, last.density))
     after_cw = last
-    calibrated_model = KernelBDModel(model.fluid, cutoff=model.cutoff, cw=cw, kernel=model.kernel)
+    calibrated_model = model.replace(cw=cw)
     d_target = after_cw.d_einstein
     c_zeta = after_cw.diffusion.ratio_to(d_target) if after_cw.diffusion else Estimate(1.0, math.inf)
     calibrated = dynamics
@@ -349,7 +364,7 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
     def build(cw, kappa_parameter):
         eos = retarget_eos(fluid, n_t, kappa_parameter, pressure)
         new_fluid = Fluid(eos, particle_mass=fluid.particle_mass, temperature=fluid.temperature)
-        return KernelBDModel(new_fluid, cutoff=model.cutoff, cw=cw, kernel=model.kernel, square_gradient=model.square_gradient)
+        return model.replace(fluid=new_fluid, cw=cw)
 
     cw, kappa_parameter = model.cw, kappa_t
     history, raw = [], []

@@ -27,15 +27,15 @@ import openmm.app as app
 import openmm.unit as u
 from tqdm.auto import tqdm
 
-from .. import analysis
-
-from .. import units
+from .. import analysis, units
 from ..analysis import Estimate
+from ..forces.customgb import CW
+from ..pressure import pressure_by_volume_scaling, pressure_tensor
 from ..running.checkpoint import resume as resume_from
-from ..stability.guard import SimulationBlowUp, StabilityGuard
-from ..pressure import pressure_by_volume_scaling, virial_pressure
 from ..running.reporters import KernelStateReporter
 from ..running.runner import run
+from ..stability.guard import SimulationBlowUp, StabilityGuard
+from ..terms import build_of, check_needs, refuse, require
 
 #: The checkpoint file of a run folder (``measure_run(..., checkpoint_interval=k)``).
 CHECKPOINT = "checkpoint.chk"
@@ -104,8 +104,15 @@ def measure_run(
     checkpoint_interval: int | None = None,
     resume: bool = False,
     compressibility_steps: int = 0,
+    chain_length: int = 1,
+    bond_length=None,
+    species=None,
 ) -> Measurement:
     """Run ``n_steps`` and measure; files go to ``out_dir`` (state.csv, trajectory.dcd, summary.png).
+
+    ``chain_length``, ``bond_length`` and ``species`` build the Simulation as
+    in ``create_simulation`` (a term that needs one of them and lacks it is
+    refused before anything runs); a given ``simulation`` brings its own.
 
     With ``compressibility_steps`` > 0 the compressibility is also measured by
     ``nvt_pressure_slope`` at the run's measured density (two NVT runs of that
@@ -126,7 +133,10 @@ def measure_run(
     out.mkdir(parents=True, exist_ok=True)
     npt = dynamics.pressure is not None
     if simulation is None:
-        simulation = model.create_simulation(n_particles, dynamics, box_length=box_length, seed=seed, platform=platform)
+        check_needs(model.terms, "measure_run", species=species, chain_length=chain_length)
+        simulation = model.create_simulation(n_particles, dynamics, box_length=box_length, seed=seed, platform=platform,
+                                             chain_length=chain_length, bond_length=bond_length, species=species)
+    build = build_of(simulation)
     volume = simulation.context.getState().getPeriodicBoxVolume().value_in_unit(u.nanometer**3)
     n_eos = model.fluid.equilibrium_number_density(units.pressure(dynamics.pressure)) if npt else n_particles / volume
     state_csv, dcd, checkpoint = out / "state.csv", out / "trajectory.dcd", out / CHECKPOINT
@@ -143,7 +153,7 @@ def measure_run(
     trajectory = app.DCDReporter(str(dcd), frame_interval, append=append_frames, enforcePeriodicBox=False)
     simulation.reporters.extend([reporter, trajectory])
     try:
-        run(simulation, steps, guard or StabilityGuard(model, dynamics), progress=progress,
+        run(simulation, steps, guard or StabilityGuard(model, dynamics, bond_length=_bond_quantity(build)), progress=progress,
             checkpoint=checkpoint if checkpoint_interval else None, checkpoint_interval=checkpoint_interval)  # fmt: skip
     finally:
         simulation.reporters.remove(reporter)
@@ -156,6 +166,11 @@ def measure_run(
                                    number_density=measurement.density.value * u.nanometer**-3, progress=progress)
         measurement = dataclasses.replace(measurement, pressure_slope=slope.ratio)
     return measurement
+
+
+def _bond_quantity(build):
+    """The build's chain bond length as a Quantity (the guard's estimate includes the springs), or None."""
+    return None if build.bond_length is None else build.bond_length * u.nanometer
 
 
 def write_topology_pdb(simulation, path) -> None:
@@ -229,21 +244,26 @@ def _plot(state, number_density, n_eos, lags, msd, d_einstein, png) -> None:
 
 
 def sample_pressure(simulation, model, dynamics, n_steps: int, *, sample_interval: int = 50):
-    """Run ``n_steps`` (guarded) sampling the virial pressure every ``sample_interval`` steps.
+    """Run ``n_steps`` (guarded) sampling the pressure every ``sample_interval`` steps.
 
-    Returns an ``analysis.Estimate`` of the isotropic pressure [kJ/mol/nm^3]
+    The pressure is ``pressure.pressure_tensor``'s trace/3: the EoS virial,
+    the ideal part and every term of the Simulation's System (chains, chi,
+    square gradient, wall), with the Context's Cw. Returns an
+    ``analysis.Estimate`` of the isotropic pressure [kJ/mol/nm^3]
     (equilibration cut, block error) and the raw samples.
     """
     if not (isinstance(sample_interval, int) and sample_interval >= 2):
         raise ValueError(f"sample_interval must be an int >= 2, got {sample_interval!r}")
-    guard = StabilityGuard(model, dynamics, interval=sample_interval)
+    build = build_of(simulation)
+    require(build.terms, "virial", "sample_pressure")
+    guard = StabilityGuard(model, dynamics, interval=sample_interval, bond_length=_bond_quantity(build))
     samples = []
     for _ in range(n_steps // sample_interval):
         run(simulation, sample_interval, guard, progress=False)
-        state = simulation.context.getState(getPositions=True)
+        state = simulation.context.getState(getPositions=True, getParameters=True)
         positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
         box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
-        samples.append(np.trace(virial_pressure(model, positions, box)) / 3.0)
+        samples.append(np.trace(pressure_tensor(build, positions, box, cw=state.getParameters()[CW])) / 3.0)
     samples = np.asarray(samples)
     return analysis.block_average(samples[analysis.detect_equilibration(samples):]), samples
 
@@ -378,6 +398,9 @@ def nvt_pressure_slope(
     """
     import time
 
+    # the pressure is -dE/dV of the whole System (pressure_by_volume_scaling), so every term
+    # is in it; unbonded Systems without species are built, so a term needing them is refused
+    check_needs(model.terms, "nvt_pressure_slope")
     if not (isinstance(steps, int) and steps >= 20 * sample_interval):
         raise ValueError(f"steps must be an int of at least {20 * sample_interval} (20 pressure samples), got {steps!r}")
     if not 0.0 < delta < 0.2:
@@ -491,6 +514,7 @@ def npt_compressibility(model, dynamics, n_particles: int, steps: int, *, seed: 
     """
     import time
 
+    refuse(model.terms, "npt_compressibility", "its S(k -> 0) route is the mean-field form of the EoS alone")
     if dynamics.pressure is None:
         raise ValueError("npt_compressibility needs dynamics with a pressure (NPT)")
     if frame_interval is None:
