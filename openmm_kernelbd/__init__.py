@@ -11,7 +11,9 @@ from .fluid import Fluid
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .model import BrownianDynamics, KernelBDModel, initial_positions
 from .reduced import ReducedUnits
+from .analysis.rheology import stress_relaxation
 from .running.runner import run
+from .running.stress import StressReporter
 from .scenes import scene
 from .stability import SimulationBlowUp, StabilityGuard, TimestepWarning, critical_timestep
 
@@ -27,6 +29,7 @@ __all__ = [
     "SanchezLacombe",
     "SimulationBlowUp",
     "StabilityGuard",
+    "StressReporter",
     "TimestepWarning",
     "critical_timestep",
     "cutoff_from_neighbors",
@@ -34,6 +37,7 @@ __all__ = [
     "neighbors_from_cutoff",
     "run",
     "scene",
+    "stress_relaxation",
 ]
 
 __version__ = "0.1.0"

@@ -1,0 +1,163 @@
+"""The multiple-tau correlator and G(t), eta_0, G', G'' (analysis/correlator.py, analysis/rheology.py).
+
+Against independent references: a direct numpy autocorrelation of the block means (the
+correlator's exact twin), an Ornstein-Uhlenbeck series whose autocorrelation is known in closed
+form (within Bartlett's statistical error of an autocorrelation estimate), the isotropic average
+on a synthetic stress tensor of known G(t), and the Maxwell model's G', G'' and eta_0.
+"""
+
+import math
+
+import numpy as np
+import openmm.unit as u
+import pytest
+
+from openmm_kernelbd import stress_relaxation
+from openmm_kernelbd.analysis.correlator import MultipleTauCorrelator, smoothed_exponential
+from openmm_kernelbd.analysis.rheology import PASCAL_PER_KJ_MOL_NM3, StressRelaxation
+from openmm_kernelbd.units import R_KJ
+
+#: Sums of the same products in another order: rounding only.
+ROUNDING = 1e-10
+#: Standard errors allowed per lag (about 100 lags are checked; a 4.5 sigma miss has p ~ 7e-6 each).
+SIGMAS = 4.5
+
+
+def ornstein_uhlenbeck(n, tau, channels=1, seed=0):
+    """Unit-variance OU samples, shape (n, channels), with autocorrelation exp(-lag/tau) exactly (lag in samples)."""
+    rng = np.random.default_rng(seed)
+    a = math.exp(-1.0 / tau)
+    noise = rng.normal(size=(n, channels)) * math.sqrt(1.0 - a * a)
+    x = np.empty((n, channels))
+    x[0] = rng.normal(size=channels)
+    for t in range(1, n):
+        x[t] = a * x[t - 1] + noise[t]
+    return x
+
+
+def block_mean_correlation(x, points, averaging, levels):
+    """The twin: (lags, correlations) from the complete block means of each level, lags as the correlator reports them."""
+    lags, values = [], []
+    for k in range(levels):
+        w = averaging**k
+        n_blocks = len(x) // w
+        means = x[: n_blocks * w].reshape(n_blocks, w, -1).mean(axis=1)
+        for j in range(0 if k == 0 else points // averaging, points):
+            if j < n_blocks:
+                lags.append(j * w)
+                values.append(np.mean(means[j:] * means[: n_blocks - j], axis=0))
+    return np.array(lags), np.array(values)
+
+
+def test_correlator_is_the_autocorrelation_of_block_means():
+    """Exact (to rounding) at every lag against numpy; at level 0 that is the plain autocorrelation."""
+    x = np.random.default_rng(1).normal(size=(3000, 2)) + [0.3, -1.0]
+    correlator = MultipleTauCorrelator(2, points=8, averaging=2, levels=12).add_series(x)
+    lags, expected = block_mean_correlation(x, 8, 2, 12)
+    np.testing.assert_array_equal(correlator.lags(), lags)
+    np.testing.assert_allclose(correlator.correlation(), expected, rtol=ROUNDING)
+    direct = np.array([np.mean(x[j:] * x[: len(x) - j], axis=0) for j in range(8)])
+    np.testing.assert_allclose(correlator.correlation()[:8], direct, rtol=ROUNDING)
+    # another spacing: m = 4
+    correlator = MultipleTauCorrelator(2, points=16, averaging=4, levels=6).add_series(x)
+    lags, expected = block_mean_correlation(x, 16, 4, 6)
+    np.testing.assert_array_equal(correlator.lags(), lags)
+    np.testing.assert_allclose(correlator.correlation(), expected, rtol=ROUNDING)
+
+
+def bartlett_error(lag, tau, n_pairs):
+    """Standard error of the mean-product estimate of an OU autocorrelation at ``lag`` (samples) from ``n_pairs`` products.
+
+    Bartlett (1946): var = (1/n) sum_k [rho(k)^2 + rho(k + L) rho(k - L)], rho(k) = a^|k|, a = exp(-1/tau).
+    """
+    a2 = math.exp(-2.0 / tau)
+    lag = np.asarray(lag, dtype=float)
+    total = (1 + a2) / (1 - a2) + (2 * lag + 1) * a2**lag + 2 * a2 ** (lag + 1) / (1 - a2)
+    return np.sqrt(total / n_pairs)
+
+
+def test_correlator_on_an_ornstein_uhlenbeck_series():
+    tau, n = 20.0, 2**16
+    x = ornstein_uhlenbeck(n, tau, channels=3)
+    correlator = MultipleTauCorrelator(3).add_series(x)
+    lags, counts, widths = correlator.lags(), correlator.counts(), correlator.block_widths()
+    keep = counts * widths > 50 * tau  # lags with many correlation times of pairs
+    expected = smoothed_exponential(lags, tau, widths)[keep]
+    error = bartlett_error(lags[keep], tau, counts[keep] * widths[keep])
+    for channel in range(3):
+        deviation = (correlator.correlation()[keep, channel] - expected) / error
+        assert np.all(np.abs(deviation) < SIGMAS), (lags[keep][np.abs(deviation) >= SIGMAS], deviation)
+    assert lags[keep].max() > 20 * tau  # the check reached well into the decay
+    # the closed form's smoothing factor: exact for a level, against the twin's direct sum
+    w, lag = 64, 512
+    direct = sum(math.exp(-(lag + a - b) / tau) for a in range(w) for b in range(w)) / w**2
+    assert smoothed_exponential(lag, tau, w) == pytest.approx(direct, rel=1e-12)
+
+
+def isotropic_stress(n, tau, scale, seed):
+    """A symmetric traceless tensor from a 3x3 of independent OU entries; components xx yy zz xy xz yz.
+
+    Each shear channel and each half normal difference then has autocorrelation (scale^2/2) exp(-t/tau).
+    """
+    a = ornstein_uhlenbeck(n, tau, channels=9, seed=seed).reshape(n, 3, 3) * scale
+    s = (a + a.transpose(0, 2, 1)) / 2
+    s -= np.trace(s, axis1=1, axis2=2)[:, None, None] * np.eye(3) / 3
+    return s[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]] + 5.0 * np.array([1, 1, 1, 0, 0, 0])  # plus a mean pressure
+
+
+def test_stress_relaxation_weights_and_units():
+    """G(t) = V/kT (scale^2/2) exp(-t/tau) for the synthetic isotropic tensor: the weights sum to one channel's G."""
+    tau, scale, n, blocks = 10.0, 2.0, 2**15, 16  # 16 blocks: a block error good to ~20 %
+    dt, volume, temperature = 0.5 * u.picosecond, 1000.0 * u.nanometer**3, 450.0 * u.kelvin
+    stress = isotropic_stress(n, tau, scale, seed=2)
+    result = stress_relaxation(stress, dt, volume, temperature, blocks=blocks)
+    kT = R_KJ * 450.0
+    g0 = 1000.0 / kT * scale**2 / 2
+    widths = MultipleTauCorrelator(6).add_series(np.zeros((n // blocks, 6))).block_widths()[: len(result.times)]
+    expected = g0 * smoothed_exponential(result.times / 0.5, tau, widths)
+    short = result.times <= 3 * tau * 0.5  # where G is well above its noise
+    assert np.all(np.abs(result.G[short] - expected[short]) < SIGMAS * result.G_error[short])
+    assert result.G[0] == pytest.approx(g0, rel=SIGMAS * result.G_error[0] / g0)
+    np.testing.assert_allclose(result.G_pascal, result.G * PASCAL_PER_KJ_MOL_NM3)
+    assert PASCAL_PER_KJ_MOL_NM3 == pytest.approx(1e3 / 6.02214076e23 / 1e-27, rel=1e-9)
+    eta = result.viscosity(t_max=15 * tau * 0.5 * u.picosecond)
+    # integral of the discrete exponential by trapezoids: g0 dt (1/2)(1 + a)/(1 - a), a = exp(-1/tau)
+    a = math.exp(-1 / tau)
+    assert abs(eta.value - g0 * 0.5 * 0.5 * (1 + a) / (1 - a)) < SIGMAS * eta.error
+    # the bias of the normal stress differences' mean is gone: the mean pressure 5 is not in G
+    assert abs(result.G[-1]) < SIGMAS * result.G_error[-1] + 1e-3 * g0
+
+
+def test_storage_and_loss_moduli_of_a_maxwell_fluid():
+    """G = G0 exp(-t/tau): G' = G0 (w tau)^2/(1 + (w tau)^2), G'' = G0 w tau/(1 + (w tau)^2), eta_0 = G0 tau."""
+    g0, tau = 3.0, 50.0
+    lags = MultipleTauCorrelator(1).add_series(np.zeros(2**16)).lags()
+    t = lags * 0.1  # ps, to 1e3 tau
+    g = g0 * np.exp(-t / tau)
+    result = StressRelaxation(times=t, per_block=np.array([g, g]), counts=np.ones_like(lags))
+    omega = np.logspace(-3, 1, 9) / tau
+    storage, loss, storage_error, _ = result.storage_loss(omega / u.picosecond)
+    wt = omega * tau
+    # piecewise-linear interpolation of exp(-t/tau) between lags spaced by <= t/8: error ~ (1/8)^2/8 of G
+    interpolation = 2e-3 * g0
+    np.testing.assert_allclose(storage, g0 * wt**2 / (1 + wt**2), atol=interpolation)
+    np.testing.assert_allclose(loss, g0 * wt / (1 + wt**2), atol=interpolation)
+    np.testing.assert_array_equal(storage_error, 0.0)
+    assert result.viscosity().value == pytest.approx(g0 * tau, rel=2e-3)
+
+
+def test_public_inputs_are_quantities_with_clear_errors():
+    stress = np.zeros((400, 6))
+    with pytest.raises(TypeError, match="dt must be an openmm.unit Quantity.*0.5"):
+        stress_relaxation(stress, 0.5, 1 * u.nanometer**3, 300 * u.kelvin)
+    with pytest.raises(TypeError, match="volume must be a volume Quantity.*nm"):
+        stress_relaxation(stress, 1 * u.picosecond, 10 * u.nanometer, 300 * u.kelvin)
+    with pytest.raises(ValueError, match="temperature must be positive.*-3"):
+        stress_relaxation(stress, 1 * u.picosecond, 1 * u.nanometer**3, -3 * u.kelvin)
+    with pytest.raises(ValueError, match=r"shape \(n_samples, 6\).*\(400, 3\)"):
+        stress_relaxation(np.zeros((400, 3)), 1 * u.picosecond, 1 * u.nanometer**3, 300 * u.kelvin)
+    with pytest.raises(ValueError, match="400 stress samples are too few for 30 blocks"):
+        stress_relaxation(stress, 1 * u.picosecond, 1 * u.nanometer**3, 300 * u.kelvin, blocks=30)
+    result = stress_relaxation(stress, 1 * u.picosecond, 1 * u.nanometer**3, 300 * u.kelvin)
+    with pytest.raises(TypeError, match="omega must be an openmm.unit Quantity"):
+        result.storage_loss(0.1)
