@@ -56,13 +56,13 @@ class StressReporter:
     """
 
     def __init__(self, file, interval: int, *, append: bool = False, block_samples: int = DEFAULT_BLOCK_SAMPLES):
+        self._out = None
         if not (isinstance(interval, (int, np.integer)) and not isinstance(interval, bool) and interval > 0):
             raise ValueError(f"interval must be a positive int (steps), got {interval!r}")
         if not (isinstance(block_samples, (int, np.integer)) and block_samples >= 16):
             raise ValueError(f"block_samples must be an int >= 16, got {block_samples!r}")
         self.interval, self.block_samples = int(interval), int(block_samples)
         self.correlators = []
-        self._out = None
         if file is not None:
             self._out = open(file, "a" if append else "w")
             if not append:
