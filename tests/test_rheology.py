@@ -161,3 +161,20 @@ def test_public_inputs_are_quantities_with_clear_errors():
     result = stress_relaxation(stress, 1 * u.picosecond, 1 * u.nanometer**3, 300 * u.kelvin)
     with pytest.raises(TypeError, match="omega must be an openmm.unit Quantity"):
         result.storage_loss(0.1)
+
+
+def test_the_isotropic_average_is_rotation_invariant():
+    """With the weights of the module docstring, G(t) of a rotated tensor series R P R^T is G(t) of P, for any series.
+
+    sum_ab <s_ab(t) s_ab(0)> of the traceless part is a rotation invariant; other weights of the six channels are not.
+    """
+    rng = np.random.default_rng(4)
+    p = ornstein_uhlenbeck(4096, 5.0, channels=6, seed=5) * [1.0, 2.0, 0.5, 1.5, 0.7, 1.1]  # anisotropic on purpose
+    tensor = np.empty((len(p), 3, 3))
+    for (a, b), column in zip([(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)], p.T):
+        tensor[:, a, b] = tensor[:, b, a] = column
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    rotated = np.einsum("ab,nbc,dc->nad", q, tensor, q)[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    args = (1 * u.picosecond, 100 * u.nanometer**3, 300 * u.kelvin)
+    np.testing.assert_allclose(stress_relaxation(rotated, *args, blocks=2).per_block,
+                               stress_relaxation(p, *args, blocks=2).per_block, rtol=1e-9, atol=1e-12)

@@ -1,0 +1,142 @@
+"""The cost of StressReporter against a step: Table 1 melt, N = 2000, Nc = 128, numba backend, one thread.
+
+Interleaved repeats, in each one: a block of steps without a reporter, then
+blocks with ``StressReporter(None, interval)`` at interval 1, 10 and 100
+(the order rotated from repeat to repeat, so load drifts hit all alike),
+and ``CALLS`` direct calls of ``reporter.report`` on a fresh State (the
+call's own cost: ``getState`` of the positions, then ``pressure_tensor``).
+CPU time of this process (one thread) per step, medians over repeats; wall
+medians beside, for the load. The issue's goal: reporter cost at interval 1
+<= 10 % of a step.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_cost.py --out docs/benchmarks
+    python benchmarks/bench_stress_cost.py --quick --out /tmp/stress_cost
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import openmm.unit as unit
+
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep
+from openmm_kernelbd.provenance import describe_machine
+from openmm_kernelbd.scenes import hdpe_melt
+
+INTERVALS = (1, 10, 100)
+
+
+def parse(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks"))
+    parser.add_argument("--particles", type=int, default=2000)
+    parser.add_argument("--nc", type=float, default=128.0)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--steps", type=int, default=100, help="steps per block at interval 1 (x interval, up to 1000, at the others)")
+    parser.add_argument("--calls", type=int, default=20, help="direct report calls per repeat")
+    args = parser.parse_args(argv)
+    args.command = "python benchmarks/bench_stress_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.quick:
+        args.particles, args.nc, args.repeats, args.steps, args.calls = 300, 32.0, 2, 10, 3
+    return args
+
+
+def timed(function):
+    cpu, wall = time.process_time(), time.perf_counter()
+    function()
+    return time.process_time() - cpu, time.perf_counter() - wall
+
+
+def main(argv=None):
+    args = parse(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    load_before = os.getloadavg()
+    scene = hdpe_melt(32, 1.0)
+    model = KernelBDModel(scene.fluid, n_neighbors=args.nc)
+    probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=0.1 * critical_timestep(model, probe), friction=scene.friction)
+    simulation = model.create_simulation(args.particles, dynamics, platform="CPU", platform_properties={"Threads": "1"},
+                                         backend="numba", seed=1)
+    simulation.step(args.steps)  # compile and settle
+    samples = {"step": [], **{f"interval {i}": [] for i in INTERVALS}, "call": []}
+    walls = {key: [] for key in samples}
+
+    def block(interval):
+        steps = args.steps if interval is None else min(1000, args.steps * interval)
+        simulation.reporters[:] = [] if interval is None else [StressReporter(None, interval)]
+        cpu, wall = timed(lambda: simulation.step(steps))
+        return cpu / steps, wall / steps
+
+    def calls():
+        reporter = StressReporter(None, 1)
+
+        def go():
+            for _ in range(args.calls):
+                reporter.report(simulation, simulation.context.getState(getPositions=True))
+        cpu, wall = timed(go)
+        return cpu / args.calls, wall / args.calls
+
+    tasks = [("step", lambda: block(None))] + [(f"interval {i}", lambda i=i: block(i)) for i in INTERVALS] + [("call", calls)]
+    for repeat in range(args.repeats):
+        shift = repeat % len(tasks)
+        for name, task in tasks[shift:] + tasks[:shift]:
+            cpu, wall = task()
+            samples[name].append(cpu)
+            walls[name].append(wall)
+        print(f"repeat {repeat + 1}/{args.repeats}: step {np.median(samples['step']) * 1e3:.3f} ms CPU, "
+              f"call {np.median(samples['call']) * 1e3:.3f} ms CPU", flush=True)
+    simulation.reporters[:] = []
+    median = {k: float(np.median(v)) for k, v in samples.items()}
+    wall = {k: float(np.median(v)) for k, v in walls.items()}
+    step = median["step"]
+    rows = []
+    for i in INTERVALS:
+        key = f"interval {i}"
+        rows.append({"interval": i, "cpu_ms_per_step": median[key] * 1e3, "overhead_per_step": median[key] / step - 1,
+                     "call_per_step_predicted": median["call"] / i / step, "wall_ms_per_step": wall[key] * 1e3})
+    with open(args.out / "stress_cost.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    load_after = os.getloadavg()
+    lines = [
+        "# The cost of StressReporter against a step",
+        "",
+        f"Command: `NUMBA_NUM_THREADS=1 {args.command}`  ",
+        f"Machine: {describe_machine()}; shared with other jobs, load average before {[round(x, 2) for x in load_before]}, "
+        f"after {[round(x, 2) for x in load_after]}.",
+        "",
+        f"Table 1 HDPE melt (Nm = 32, kt_rm = 1), N = {args.particles}, Nc = {args.nc:g}, NVT, dt = 0.1 dt_crit, numba backend, "
+        f"OpenMM CPU platform with 1 thread. Medians over {args.repeats} interleaved repeats of CPU time of this process.",
+        "",
+        f"A step without a reporter: {step * 1e3:.3f} ms CPU (wall {wall['step'] * 1e3:.3f} ms). "
+        f"One report call (getState of the positions + `pressure_tensor`, numpy): {median['call'] * 1e3:.3f} ms CPU "
+        f"= {median['call'] / step:.1f} steps (wall {wall['call'] * 1e3:.3f} ms).",
+        "",
+        "| interval | CPU ms/step with the reporter | overhead per step (measured) | call / (interval x step) | wall ms/step |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['interval']} | {r['cpu_ms_per_step']:.3f} | {100 * r['overhead_per_step']:.1f} % | "
+                     f"{100 * r['call_per_step_predicted']:.1f} % | {r['wall_ms_per_step']:.3f} |")
+    lines += [
+        "",
+        f"Goal (issue 22): <= 10 % of a step at interval 1. The numpy route "
+        f"{'meets' if rows[0]['overhead_per_step'] <= 0.10 else 'does not meet'} it at interval 1; "
+        f"interval {next((r['interval'] for r in rows if r['overhead_per_step'] <= 0.10), 'none of those measured')} is the first "
+        "measured within 10 %.",
+    ]
+    (args.out / "stress_cost.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
