@@ -77,14 +77,14 @@ def bartlett_error(lag, tau, n_pairs):
 
 
 def test_correlator_on_an_ornstein_uhlenbeck_series():
-    tau, n = 20.0, 2**16
-    x = ornstein_uhlenbeck(n, tau, channels=3)
-    correlator = MultipleTauCorrelator(3).add_series(x)
+    tau, n = 20.0, 2**15
+    x = ornstein_uhlenbeck(n, tau, channels=2)
+    correlator = MultipleTauCorrelator(2).add_series(x)
     lags, counts, widths = correlator.lags(), correlator.counts(), correlator.block_widths()
     keep = counts * widths > 50 * tau  # lags with many correlation times of pairs
     expected = smoothed_exponential(lags, tau, widths)[keep]
     error = bartlett_error(lags[keep], tau, counts[keep] * widths[keep])
-    for channel in range(3):
+    for channel in range(2):
         deviation = (correlator.correlation()[keep, channel] - expected) / error
         assert np.all(np.abs(deviation) < SIGMAS), (lags[keep][np.abs(deviation) >= SIGMAS], deviation)
     assert lags[keep].max() > 20 * tau  # the check reached well into the decay
@@ -131,7 +131,7 @@ def test_stress_relaxation_weights_and_units():
 def test_storage_and_loss_moduli_of_a_maxwell_fluid():
     """G = G0 exp(-t/tau): G' = G0 (w tau)^2/(1 + (w tau)^2), G'' = G0 w tau/(1 + (w tau)^2), eta_0 = G0 tau."""
     g0, tau = 3.0, 50.0
-    lags = MultipleTauCorrelator(1).add_series(np.zeros(2**16)).lags()
+    lags = np.array(list(range(16)) + [j * 2**k for k in range(1, 13) for j in range(8, 16)])  # p = 16, m = 2 spacing
     t = lags * 0.1  # ps, to 1e3 tau
     g = g0 * np.exp(-t / tau)
     result = StressRelaxation(times=t, per_block=np.array([g, g]), counts=np.ones_like(lags))

@@ -128,3 +128,28 @@ def test_file_none_append_and_errors(tmp_path):
     np.testing.assert_allclose(on_the_fly.G, from_file.G, rtol=1e-12)
     np.testing.assert_allclose(on_the_fly.times[:16], np.arange(16) * 3 * simulation.integrator.getStepSize().value_in_unit(u.picosecond))
     assert np.all(np.isnan(on_the_fly.G_error))  # one block: no error
+
+
+def test_a_killed_run_resumes_its_rows(tmp_path):
+    """Rows past the checkpoint (and a half-written last row) are cut; the appended rows continue without gap or repeat."""
+    from openmm_kernelbd.running.checkpoint import resume, save_checkpoint
+
+    _, simulation = _simulation("numba", terms={})
+    path, checkpoint = tmp_path / "stress.csv", tmp_path / "state.chk"
+    reporter = StressReporter(path, 5)
+    simulation.reporters.append(reporter)
+    simulation.step(20)
+    save_checkpoint(simulation, checkpoint)
+    simulation.step(15)
+    reporter.close()
+    with open(path, "a") as handle:
+        handle.write("40,1.0,2.0")  # killed mid-row
+    simulation.reporters[:] = []
+    assert resume(simulation, checkpoint, state_csv=path) == 20
+    reporter = StressReporter(path, 5, append=True)
+    simulation.reporters.append(reporter)
+    simulation.step(10)
+    reporter.close()
+    steps, _, p = read_stress(path)
+    np.testing.assert_array_equal(steps, [5, 10, 15, 20, 25, 30])
+    assert np.all(np.isfinite(p))

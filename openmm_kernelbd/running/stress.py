@@ -14,8 +14,11 @@ it is a numpy recomputation from the positions) and
   errors without storing the series (``file=None`` writes nothing).
 
 Resuming a killed run: ``running.checkpoint.resume(simulation, checkpoint,
-state_csv=the_stress_csv)`` cuts the CSV back to the checkpoint's step;
-then add ``StressReporter(file, interval, append=True)``. The in-memory
+state_csv=the_stress_csv)`` (or ``checkpoint.truncate_csv(the_stress_csv,
+step)`` beside another state CSV) cuts the file back to the checkpoint's
+step, dropping a row cut short by the kill; then add
+``StressReporter(file, interval, append=True)``: the rows continue without
+a gap or a repeat. The in-memory
 correlators hold only this process's samples; the CSV is the whole record
 (``read_stress``), from which ``stress_relaxation`` recomputes G(t).
 The reporter reads positions itself, so it adds a ``getState`` per report;
