@@ -91,7 +91,7 @@ class StressRelaxation:
     """G(t) of a run, per block; ``stress_relaxation`` makes it.
 
     ``times`` [ps] (n_lags,); ``per_block`` G [kJ/mol/nm^3] (n_blocks, n_lags);
-    ``G`` and ``G_error`` their mean and standard error; ``counts`` the
+    ``G`` and ``G_error`` their mean and standard error (NaN with one block); ``counts`` the
     products behind each lag in the shortest block.
     """
 
