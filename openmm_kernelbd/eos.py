@@ -26,12 +26,6 @@ import numpy as np
 from . import units
 
 
-def _positive(value: float, what: str) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{what} must be positive and finite, got {value!r}")
-    return value
-
-
 def _bisect(function, low: float, high: float, iterations: int = 200) -> float:
     """Root of ``function`` bracketed by [low, high] (signs must differ)."""
     f_low = function(low)

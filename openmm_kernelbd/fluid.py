@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from . import units
-from .eos import EquationOfState, _positive
+from .eos import EquationOfState
 
 
 @dataclass(frozen=True)

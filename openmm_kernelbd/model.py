@@ -18,7 +18,7 @@ import openmm.unit as u
 
 from . import box as boxes
 from . import chains, forces, units
-from .eos import Helfand, _positive
+from .eos import Helfand
 from .fluid import Fluid
 from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
@@ -157,7 +157,7 @@ class KernelBDModel:
         for name, value in (("compressibility", compressibility), ("timestep_over_friction", timestep_over_friction), ("friction", friction)):
             if u.is_quantity(value):
                 raise TypeError(f"{name} is a reduced (dimensionless) number, not a Quantity")
-            _positive(value, f"the reduced {name}")
+            units.positive(value, name, what=f"the reduced {name}")
         kt = units.R_KJ * mapping.temperature
         eos = Helfand(
             density=units.as_mass_density(mapping.mass * mapping.number_density),
@@ -363,10 +363,6 @@ def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: in
     if positions.shape != (n_particles, 3) or not np.all(np.isfinite(positions)):
         raise ValueError(f"positions must be 'lattice', 'random' or finite coordinates of shape ({n_particles}, 3) in nm, got shape {positions.shape}")
     return positions
-
-
-#: Names of the EoS-force implementations (``forces.BACKENDS``), kept for callers of the builder.
-BACKENDS = tuple(forces.BACKENDS)
 
 
 def _check_count(n_particles) -> None:

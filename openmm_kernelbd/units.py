@@ -67,9 +67,12 @@ def _in(value, name, molar_unit, absolute_unit=None, avogadro_power=1):
     raise TypeError(f"{name} has unit {value.unit}, which is not a {molar_unit.get_name()!r}-like unit")
 
 
-def positive(value, name, convert, what=None):
-    """``convert(value, name)``, checked positive and finite; the error quotes ``value`` as the user gave it."""
-    number = convert(value, name)
+def positive(value, name, convert=None, what=None):
+    """``convert(value, name)``, checked positive and finite; the error quotes ``value`` as the user gave it.
+
+    Without ``convert`` the value is a plain (dimensionless or internal-unit) number.
+    """
+    number = float(value) if convert is None else convert(value, name)
     if not (math.isfinite(number) and number > 0):
         raise ValueError(f"{what or name} must be positive and finite, got {value}")
     return number

@@ -11,8 +11,11 @@ numba       compiled cell-list passes in an              every platform, but
 ==========  ===========================================  ==================
 
 Opt-in terms live beside them: the square-gradient term
-(``square_gradient.py``, numba only). ``cell_pass.py`` is the pair pass that
-the two numba forces share. numba is imported only when a numba force is built.
+(``square_gradient.py``, numba only), the A/B chi term (``chi.py``, a
+CustomNonbondedForce, and its numba twin ``chi_numba.py``) and a flat wall
+(``wall.py``, a CustomExternalForce). ``cell_pass.py`` is the pair pass that
+the three numba forces (EoS, square gradient, chi) share. numba is imported
+only when a numba force is built.
 """
 
 from __future__ import annotations

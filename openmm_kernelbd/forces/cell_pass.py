@@ -1,11 +1,11 @@
-"""The cell-list pair pass that both numba forces share (EoS and square gradient).
+"""The cell-list pair pass that the three numba forces share (EoS, square gradient, chi).
 
-Pass 1 of both computations: wrap and sort the particles by cell (cells of
+Pass 1 of all three computations: wrap and sort the particles by cell (cells of
 edge at least ``rc/2``), visit each unordered pair of neighbouring cells once
 (a half stencil), sum the kernel over each particle's neighbours and cache,
 for every pair closer than rc, the partner's index and a 3-vector
 ``g(r) (r_i - r_j)`` whose radial factor ``g`` the caller chooses (``w'(r)/r``
-for the EoS force, the pair displacement for the square-gradient one). The
+for the EoS force, the pair displacement for the square-gradient and chi ones). The
 cell list is rebuilt on every call: Brownian steps move particles too far for
 a Verlet skin to pay. Work is split into a fixed number of chunks of cells
 (numba ``prange``), each writing its own buffer, summed in a fixed order: the
@@ -375,9 +375,9 @@ def _kernel_coefficients(kernel: PolynomialKernel, cutoff: float):
 
 
 class CellPairPass:
-    """Pass 1 over a cell list, shared by the EoS force and the square-gradient force.
+    """Pass 1 over a cell list, shared by the EoS, square-gradient and chi forces.
 
-    Holds the settings both validate (kernel, cutoff [nm], numba threads), the
+    Holds the settings all three validate (kernel, cutoff [nm], numba threads), the
     cell grid of the current box and the pair cache: for each pair closer than
     rc, the partner index and a 3-vector (``g(r) d`` with ``g`` the
     coefficients given to ``_pair_pass``).

@@ -191,9 +191,12 @@ def compile_kernels() -> None:
     ``scripts/run.sh`` calls it during set-up, so that the first ``kernelbd run``
     does not spend its first seconds compiling under a progress bar at 0 %.
     """
-    from ..scenes import hdpe_melt
+    from ..eos import Helfand
 
-    fluid = hdpe_melt(32, 1.0).fluid
+    # Any fluid compiles the same kernels: this one is the Table 1 melt's (Nm = 32, kt_rm = 1),
+    # written out so that a force does not import the scenes above it.
+    eos = Helfand(density=766.947 * u.kilogram / u.meter**3, compressibility=4.8881 / u.gigapascal)
+    fluid = Fluid(eos, particle_mass=32 * 14.02658 * u.dalton, temperature=450 * u.kelvin)
     box = np.full(3, 6.0)
     positions = np.random.default_rng(1).uniform(0.0, 6.0, (200, 3))
     KernelDensityComputation(fluid, LUCY, 1.9).energy_and_forces(positions, box, 1.0)
