@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -93,3 +94,26 @@ class PolynomialKernel:
 
 #: Lucy's kernel (1 + 3x)(1 - x)^3 = 1 - 6x^2 + 8x^3 - 3x^4, A = 105/(16 pi).
 LUCY = PolynomialKernel("lucy", (1.0, 0.0, -6.0, 8.0, -3.0))
+
+
+def kernel_transform(kernel: PolynomialKernel, q) -> np.ndarray:
+    """The 3D Fourier transform ``w^(q)`` of a normalised kernel at ``q = k rc`` (1 at q = 0).
+
+    ``w^(q) = int_0^1 4 pi A x^2 p(x) sin(q x)/(q x) dx`` at rc = 1 (A the
+    normalisation, p the polynomial), by 200-point Gauss-Legendre quadrature,
+    exact to round-off for a polynomial times a smooth sinc at q <~ 30.
+    """
+    x, weights = np.polynomial.legendre.leggauss(200)
+    x, weights = 0.5 * (x + 1.0), 0.5 * weights
+    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
+    return (np.sinc(np.outer(np.atleast_1d(np.asarray(q, dtype=float)), x) / math.pi) * radial) @ weights
+
+
+#: The grid of ``transform_grid``: q = k rc from (almost) 0 to 30 in steps of 1e-3.
+TRANSFORM_GRID = np.linspace(1e-6, 30.0, 30001)
+
+
+@lru_cache(maxsize=None)
+def transform_grid(kernel: PolynomialKernel) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, w^(q))`` on ``TRANSFORM_GRID``, cached: where maxima over q are read (stiffness, stiff band)."""
+    return TRANSFORM_GRID, kernel_transform(kernel, TRANSFORM_GRID)

@@ -5,7 +5,7 @@ import pytest
 
 from openmm_kernelbd import analysis
 from openmm_kernelbd.kernels import LUCY
-from openmm_kernelbd.workflows.measure import kernel_transform
+from openmm_kernelbd.kernels import kernel_transform
 from openmm_kernelbd.units import R_KJ
 
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import box as boxes
-from .onset import kernel_transform
+from ..kernels import transform_grid
 
 #: Wave numbers summed, q = k rc up to this (w^ has fallen to ~1e-4 of w^(0)).
 Q_MAX = 14.0
@@ -89,7 +89,7 @@ def mode_stiffness(model, number_density: float, box_lengths) -> tuple[np.ndarra
     axes = [2.0 * math.pi * np.arange(-r, r + 1) / length for r, length in zip(reach, edges)]
     k2 = sum(np.meshgrid(*(a**2 for a in axes), indexing="ij")).ravel()
     k2 = k2[(k2 > 0) & (k2 * model.rc**2 <= Q_MAX**2)]
-    q_grid, w_grid = kernel_transform(model.kernel)
+    q_grid, w_grid = transform_grid(model.kernel)
     w = np.interp(np.sqrt(k2) * model.rc, q_grid, w_grid)
     fluid = model.fluid
     inverse_kappa = float(fluid.eos.excess_inverse_compressibility(fluid.mass * number_density, fluid.kelvin))

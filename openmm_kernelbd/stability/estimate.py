@@ -41,8 +41,7 @@ import numpy as np
 import openmm.unit as u
 
 from .. import units
-from ..kernels import PolynomialKernel
-from .onset import kernel_transform
+from ..kernels import PolynomialKernel, transform_grid
 
 
 @lru_cache(maxsize=None)
@@ -56,7 +55,7 @@ def kernel_stiffness(kernel: PolynomialKernel, gradient_ratio: float = 0.0, chi_
     chi term's bound over the EoS's, ``|chi| kT Cw kappa_ex n^2 / (2 n_r)``
     (module docstring).
     """
-    q, transform = kernel_transform(kernel)
+    q, transform = transform_grid(kernel)
     return float(np.max(q**2 * (transform**2 * (1.0 + gradient_ratio * q**2) + chi_ratio * np.abs(transform))))
 
 

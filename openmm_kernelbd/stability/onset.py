@@ -53,7 +53,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import gammainccinv
 
-from ..kernels import PolynomialKernel
+from ..kernels import PolynomialKernel, transform_grid
 
 #: The band spans the wave numbers where the EoS stiffness q^2 w^(q)^2, or the
 #: square-gradient one q^4 w^(q)^2, is at least this fraction of its maximum
@@ -74,26 +74,16 @@ BAND_BINS = 3
 MIN_MODES = 8
 
 
-@lru_cache(maxsize=None)
-def kernel_transform(kernel: PolynomialKernel) -> tuple[np.ndarray, np.ndarray]:
-    """``(q, w^(q))`` on a fine grid of q = k rc in [0, 30], w^ the kernel's 3D Fourier transform at rc = 1."""
-    x, weights = np.polynomial.legendre.leggauss(200)
-    x, weights = 0.5 * (x + 1.0), 0.5 * weights
-    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
-    q = np.linspace(1e-6, 30.0, 30001)
-    return q, (np.sinc(np.outer(q, x) / math.pi) * radial) @ weights
-
-
 def stiffest_wavenumber(kernel: PolynomialKernel) -> float:
     """``q* = argmax_q q^2 w^(q)^2`` (3.35 for Lucy), in units of 1/rc."""
-    q, w = kernel_transform(kernel)
+    q, w = transform_grid(kernel)
     return float(q[np.argmax(q**2 * w**2)])
 
 
 @lru_cache(maxsize=None)
 def stiff_band(kernel: PolynomialKernel, fraction: float = BAND_FRACTION) -> tuple[float, float]:
     """``(q_low, q_high)`` [1/rc]: where q^2 w^2 or q^4 w^2 is >= ``fraction`` of its maximum."""
-    q, w = kernel_transform(kernel)
+    q, w = transform_grid(kernel)
     eos, sg = q**2 * w**2, q**4 * w**2
     # only the main lobe: stop at the first zero of w^
     lobe = q < q[np.argmax(w <= 0)] if np.any(w <= 0) else np.ones_like(q, dtype=bool)

@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 from .. import analysis
 
 from .. import units
+from ..kernels import kernel_transform
 from ..analysis import Estimate
 from ..running.checkpoint import resume as resume_from
 from ..stability.guard import SimulationBlowUp, StabilityGuard
@@ -457,14 +458,6 @@ def measure_compressibility(model, dynamics, n_particles: int, steps: int, *, se
     meets the target, CPU seconds).
     """
     return nvt_pressure_slope(model, dynamics, n_particles, steps, seed=seed, number_density=number_density, **options).ratio
-
-
-def kernel_transform(kernel, q) -> np.ndarray:
-    """The 3D Fourier transform w^(q) of a normalised kernel at q = k rc (1 at q = 0)."""
-    x, weights = np.polynomial.legendre.leggauss(200)
-    x, weights = 0.5 * (x + 1.0), 0.5 * weights
-    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
-    return (np.sinc(np.outer(np.atleast_1d(q), x) / math.pi) * radial) @ weights
 
 
 @dataclasses.dataclass(frozen=True)
