@@ -39,7 +39,7 @@ from openmm_kernelbd.workflows.advisor import CHART_FIELDS, cost, pareto_front, 
 from openmm_kernelbd.workflows.cost_model import CostModel
 from openmm_kernelbd.workflows.measure import nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.workflows.scan import run_scan
+from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import scene as named_scene
 from openmm_kernelbd.stability import critical_timestep
 
@@ -134,9 +134,7 @@ def main(argv=None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     points = [{"scene": s, "nc": nc, "dt_fraction": f, "integrator": i, "particles": args.particles, "steps": args.steps, "seed": args.seed}
               for s in args.scenes for nc in args.nc for f in args.dt_fractions for i in args.integrators]
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(measure_point, points, args.out / "scan.jsonl", executor=executor)
     costs = CostModel.load()
     rows = [add_cost({**r["point"], **r["result"]}, costs, args.cost_particles) for r in records if "result" in r]

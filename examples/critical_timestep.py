@@ -29,7 +29,6 @@ import math
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +44,7 @@ from openmm_kernelbd.kernels import cutoff_from_neighbors
 from openmm_kernelbd.stability.onset import amplification, band_power, band_wavevectors, density_modes
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.running.runner import run
-from openmm_kernelbd.workflows.scan import run_scan
+from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
 
@@ -196,7 +195,7 @@ def table1(args, argv_text) -> None:
               for nm in (32, 128, 512) for kt in (0.1, 1.0, 10.0) for nc in (32, 64, 128)]
     if args.quick:
         points = points[:1]
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(table1_point, points, args.out / "table1_scan.jsonl", executor=executor)
     lines = ["# Table 1 cells at 1.2x the linear-stability estimate: does the guard fire within 2000 steps?", "",
              f"Command: `nice -n 19 python examples/critical_timestep.py {argv_text}`  ",
@@ -244,7 +243,7 @@ def far(args, argv_text) -> None:
             for r in map(json.loads, (args.out / "scan.jsonl").read_text().splitlines()) if "result" in r]
     if args.quick:
         grid = grid[:1]
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(far_point, grid, args.out / "far_scan.jsonl", executor=executor)
     names = ["stable", "unstable"] + [f"{f:g}x" for f in FAR_FRACTIONS]
     lines = ["# The guard far past the onset, and at the committed brackets", "",
@@ -298,7 +297,7 @@ def main(argv=None) -> None:
     points = [{"nm": nm, "kt_rm": kt, "nc": nc, "integrator": integrator, "npt": npt, "sg": sg, "steps": args.steps,
                "reference_steps": args.reference_steps, "width": args.width} for nm, kt, nc, integrator, npt, sg in grid]
     args.out.mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(measure_point, points, args.out / "scan.jsonl", executor=executor)
     rows = [{**record["point"], **record["result"]} for record in records if "result" in record]
     write_tables(rows, args, argv_text)

@@ -16,7 +16,6 @@ import csv
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.stability.bias import sampling_bias
 from openmm_kernelbd.density import kernel_densities
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.workflows.scan import run_scan
+from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
 
@@ -83,7 +82,7 @@ def main(argv=None) -> None:
                "n_particles": N_PARTICLES[nc]}
               for nm, kt, nc, integrators in cases for integrator in integrators for f in fractions]
     args.out.mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(measure_point, points, args.out / "bias_scan.jsonl", executor=executor)
     rows = [{**r["point"], **r["result"]} for r in records if "result" in r]
     with open(args.out / "bias.csv", "w", newline="") as handle:

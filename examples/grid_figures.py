@@ -26,11 +26,9 @@ finishes: an interrupted grid resumes where it stopped. Blow-ups are recorded as
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import csv
 import json
 import math
-import multiprocessing
 import sys
 import tempfile
 import time
@@ -42,7 +40,7 @@ import openmm.unit as unit
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, units
 from openmm_kernelbd.workflows.measure import measure_run, nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.workflows.scan import run_scan
+from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 
@@ -124,7 +122,7 @@ def universality_points(args, cw_opt=None) -> list[dict]:
 
 
 def scan(function, points, path):
-    executor = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    executor = process_pool(max_workers=1)
     try:
         return run_scan(function, points, path, executor=executor, progress=False)
     finally:

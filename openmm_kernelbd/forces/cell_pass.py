@@ -27,8 +27,9 @@ import openmm.unit as u
 from ..kernels import PolynomialKernel
 
 # GNU OpenMP, numba's default threading layer on Linux, kills any process
-# forked after it ran (multiprocessing's default start method, used by
-# scan.run_scan). Unless the user chose a layer, ask for a fork-safe one: TBB
+# forked after it ran (multiprocessing's default start method on Linux; the
+# package's own pools spawn, workflows.scan.process_pool). Unless the user
+# chose a layer, ask for a fork-safe one: TBB
 # (a dependency on Linux x86_64; thread-safe too, and measured as fast as
 # OpenMP here) or, where TBB is missing, numba's workqueue (fork-safe, but it
 # gave no speed-up from a second thread on the 2-core test machine).

@@ -41,6 +41,22 @@ import numpy as np
 from tqdm.auto import tqdm
 
 
+#: How every worker process of the package starts. Never 'fork': a process whose OpenMM or
+#: numba threads have run can die in a forked child (OpenMM's thread pool, GNU OpenMP; seen as
+#: ``BrokenProcessPool`` with ``terminate called after throwing ... std::system_error``).
+#: 'spawn' starts each worker as a fresh interpreter that imports what it needs.
+START_METHOD = "spawn"
+
+
+def process_pool(max_workers: int | None = None) -> cf.ProcessPoolExecutor:
+    """A ``ProcessPoolExecutor`` whose workers are spawned (``START_METHOD``), never forked.
+
+    The one place the package, its examples and its benchmarks make a process pool.
+    Functions sent to it must be importable by name (module level), as 'spawn' requires.
+    """
+    return cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=multiprocessing.get_context(START_METHOD))
+
+
 class ScanWarning(UserWarning):
     """Some points of a scan failed; their records carry an ``error`` field."""
 
@@ -209,7 +225,7 @@ def run_scan(
         if own_pool:
             _check_picklable(function)
             workers = min(os.cpu_count() or 1, len(todo))
-            executor = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+            executor = process_pool(workers)
         elif isinstance(executor, cf.ProcessPoolExecutor):
             _check_picklable(function)
         finished = _through_dask(client, function, todo) if client is not None else _through_executor(executor, function, todo)
