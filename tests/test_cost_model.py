@@ -1,5 +1,6 @@
 """The cost model: its fit, its shipped coefficients, and the benchmark that measures it."""
 
+import csv
 import subprocess
 import sys
 from pathlib import Path
@@ -39,14 +40,32 @@ def test_fit_recovers_known_coefficients_and_scatter(tmp_path):
         CostModel.load(path).ms_per_step(2000, 128, backend="customgb")
 
 
-def test_shipped_model_costs_grow_with_n_and_nc():
+#: The measurements the shipped model was fitted to (benchmarks/bench_cost_model.py).
+MEASURED = ROOT / "docs" / "benchmarks" / "cost_model.csv"
+
+
+def test_shipped_model_is_the_fit_of_the_committed_timings():
+    """The shipped coefficients predict the committed timings with the scatter they state.
+
+    Replaces a check that costs grow with N and Nc, which non-negative least squares makes
+    true by construction. This one fails on a stale ``data/cost_model.csv`` (timings
+    re-measured, fit not shipped), on columns read into the wrong coefficient, and on an
+    error bar that is not the fit's relative scatter.
+    """
+    with open(MEASURED, newline="") as handle:
+        rows = [{**r, "threads": int(r["threads"]), "particles": int(r["particles"]), "nc": int(r["nc"]),
+                 "ms_min": float(r["ms_min"])} for r in csv.DictReader(handle)]
     model = CostModel.load(DEFAULT_FIT)
-    for setting in model.settings:
-        backend, integrator, threads = setting
-        small = model.ms_per_step(1000, 64, integrator, backend, threads).value
-        assert small > 0
-        assert model.ms_per_step(4000, 64, integrator, backend, threads).value > small
-        assert model.ms_per_step(1000, 256, integrator, backend, threads).value > small
+    refit = {(f.backend, f.integrator, f.threads): f for f in fit(rows)}
+    assert set(model.settings) == set(refit)
+    for setting, expected in refit.items():
+        measured = [r for r in rows if (r["backend"], r["integrator"], r["threads"]) == setting]
+        predicted = [model.ms_per_step(r["particles"], r["nc"], setting[1], setting[0], setting[2]) for r in measured]
+        residual = np.array([p.value / r["ms_min"] - 1.0 for p, r in zip(predicted, measured)])
+        # rms over the points' degrees of freedom (3 fitted coefficients), as ``fit`` defines it
+        rms = float(np.sqrt(np.sum(residual**2) / (len(measured) - 3)))
+        assert rms == pytest.approx(expected.relative_scatter, rel=1e-9), setting
+        assert all(p.error == pytest.approx(expected.relative_scatter * p.value, rel=1e-9) for p in predicted)
 
 
 def test_benchmark_quick_mode_runs(tmp_path):
