@@ -64,8 +64,10 @@ def test_calibration_makes_density_and_diffusion_exact(tmp_path):
     )
     before = report.before.density_ratio
     assert before.value < 1 - 5 * before.error  # the bias that calibration removes
-    after = report.after_cw.density_ratio
-    assert abs(after.value - 1) <= 2 * after.error
+    # The confirming run (the C_zeta stage, steps the stopping rule never read) measures
+    # the density again; the last Cw run's ratio meets the stopping rule by construction.
+    confirmed = report.after.density_ratio
+    assert abs(confirmed.value - 1) <= 3 * confirmed.error
     assert calibrated_model.cw == report.cw < 1
     assert calibrated_model.rc == model.rc
     restored = report.after.diffusion.ratio_to(report.d_target)

@@ -24,8 +24,15 @@ def test_hdpe_measurements_quick(tmp_path):
     load("hdpe_measurements").main(["--quick", "--no-progress", "--out", str(tmp_path)])
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
     assert len(rows) == 1
-    for key in ("density_ratio", "kappa_slope_ratio", "kappa_fluct_ratio", "diffusion_ratio"):
-        assert math.isfinite(float(rows[0][key])) and float(rows[0][key + "_err"]) > 0
+    row = {key: float(value) for key, value in rows[0].items()}
+    # What the plain kernel (Cw = 1) does to the Table 1 melt at Nc = 64 (docs/hdpe): the self
+    # term makes the density low (0.93-0.94 in the full runs) and the fluid softer than its EoS
+    # (kappa 2.06x); diffusion stays Einstein's (0.96-0.98). A dropped self term, a kappa or a
+    # diffusion off by a unit factor, fail these (each 3 standard errors of the quick run).
+    assert row["density_ratio"] < 1 - 3 * row["density_ratio_err"]
+    assert row["kappa_slope_ratio"] > 1 + 3 * row["kappa_slope_ratio_err"]
+    assert abs(row["diffusion_ratio"] - 1) < 3 * row["diffusion_ratio_err"]
+    assert math.isfinite(row["kappa_fluct_ratio"]) and row["kappa_fluct_ratio_err"] > 0  # 40 % error at --quick
     assert (tmp_path / "ratios.png").stat().st_size > 0
     assert "| 64 |" in (tmp_path / "results.md").read_text()
 
@@ -69,7 +76,13 @@ def test_critical_timestep_quick(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "critical_timestep.csv")))
     assert len(rows) == 1
     stable, unstable = float(rows[0]["stable_over_estimate"]), float(rows[0]["unstable_over_estimate"])
-    assert stable < unstable <= 1.1 * stable + 1e-12  # the --quick bracket: 10 %
+    # The bracket's width is the bisection's; where it lies is the measurement: for this stiff
+    # fluid (kt_r = 1/32) the onset is at 1.03-1.14 x the estimate in the full runs
+    # (docs/critical_timestep). A wrong estimate or a deaf guard moves it out of 0.9-1.2.
+    assert 0.9 <= stable and unstable <= 1.2
+    # The long reference runs: below the onset the stiff modes are less structured than an
+    # ideal gas (S < 1), past it more (``onset``).
+    assert float(rows[0]["reference_below_S"]) < 1 < float(rows[0]["reference_above_S"])
     # the reference runs are made at unstable/1.1 and stable/0.8
     assert float(rows[0]["reference_below_fraction"]) == pytest.approx(unstable / 1.1)
     assert float(rows[0]["reference_above_fraction"]) == pytest.approx(stable / 0.8)
@@ -94,6 +107,10 @@ def test_accuracy_speed_quick(tmp_path):
     for r in rows:  # errors on both axes, raw and calibrated
         for key in ("density_ratio", "compressibility_ratio", "compressibility_cal_ratio", "density_cal_ratio", "ms_per_step", "cost"):
             assert math.isfinite(float(r[key])) and float(r[key + "_err"]) > 0
+        # The one-shot Cw (eq 38) removes most of the self term's density deficit: the calibrated
+        # density is closer to the EoS than the raw one by more than both errors (3 each).
+        raw, cal = float(r["density_ratio"]), float(r["density_cal_ratio"])
+        assert abs(cal - 1) + 3 * float(r["density_cal_ratio_err"]) < abs(raw - 1) - 3 * float(r["density_ratio_err"])
     assert (tmp_path / "accuracy_speed.png").stat().st_size > 0
     text = (tmp_path / "chart.md").read_text()
     assert "R" in text.split("| front |")[1]  # at least one point on the raw Pareto front
@@ -107,6 +124,13 @@ def test_chain_melt_quick(tmp_path):
     for key in ("ree2_ratio", "rg2_ratio", "d_cm_ratio", "density_melt_ratio", "kappa_melt_ratio"):
         value, error = results[key]
         assert math.isfinite(value) and error > 0, key
+    # The springs: <r^2> of a bond is b^2 up to the kernel's 3 % stretch (docs/chains/results.md);
+    # a spring constant other than 3 kT/b^2 fails this (4 errors of the quick run).
+    bond2, bond2_err = results["bond2_ratio"]
+    assert abs(bond2 - 1.03) < 4 * bond2_err
+    # Chains pack the melt denser than the unbonded fluid (5.3 % in the full run).
+    ratio, ratio_err = results["density_melt_over_fluid"]
+    assert ratio > 1 + 4 * ratio_err
     assert len(results["tau_ratio"]) == 5 and all(e > 0 for _, e in results["tau_ratio"])
     assert (tmp_path / "rouse.png").stat().st_size > 0
     assert (tmp_path / "run" / "melt" / "topology.pdb").exists()

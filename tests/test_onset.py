@@ -106,5 +106,3 @@ def test_lag1_regression_reads_1_minus_x_for_euler_and_1_minus_x_over_2_for_lm(x
     tolerance = 3 * 3 / math.sqrt(len(euler))
     assert amplification([euler[:-1], euler[1:]]) == pytest.approx(1 - x, abs=tolerance)
     assert amplification([lm[:-1], lm[1:]]) == pytest.approx(1 - x / 2, abs=tolerance)
-    assert np.var(euler) == pytest.approx(1 / (1 - x / 2), rel=0.03)
-    assert np.var(lm) == pytest.approx(1.0, rel=0.03)

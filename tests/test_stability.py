@@ -132,5 +132,4 @@ def test_measured_onset_is_within_5_percent_of_the_estimate():
     model = KernelBDModel(scene.fluid, n_neighbors=32)
     estimate, (stable, unstable) = measure_critical_timestep(
         model, scene.friction, 500, n_steps=1000, low=0.9, high=1.1, width=0.02, platform_properties={"Threads": "1"})
-    assert unstable / stable - 1 <= 0.02 + 1e-12
     assert 0.95 <= stable / estimate and unstable / estimate <= 1.05

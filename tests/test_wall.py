@@ -116,9 +116,21 @@ def test_the_wall_is_added_only_when_asked_and_checked():
     walled = KernelBDModel(fluid, n_neighbors=32, wall=FlatWall(half_thickness=1.0 * u.nanometer))
     with pytest.raises(ValueError, match="z edge"):
         walled.create_system(100, [10, 10, 5.0] * u.nanometer)
-    # The wall's stiffness lowers the stability bound.
-    probe = BrownianDynamics(timestep=1 * u.picosecond, friction=1e4 * u.dalton / u.picosecond)
-    assert critical_timestep(walled, probe) < critical_timestep(plain, probe)
+    # The wall's stiffness adds to the kernel's in the stability bound, 1/dt = 1/dt_plain + K_w/(2 zeta)
+    # with K_w = k_w + |affinity| kT max|W''|/rc^2 and, for Lucy's kernel, W''(x) = 2 pi x w(x) at rc = 1
+    # (W the kernel's fraction beyond a plane at x, w the normalised kernel), written out here.
+    zeta = 1e4  # dalton/ps
+    probe = BrownianDynamics(timestep=1 * u.picosecond, friction=zeta * u.dalton / u.picosecond)
+    k_w, affinity = 500.0, -2.0  # kJ/mol/nm^2, kT per unit overlap
+    attractive = KernelBDModel(fluid, n_neighbors=32, wall=FlatWall(
+        half_thickness=1.0 * u.nanometer, affinity=affinity, stiffness=k_w * u.kilojoule_per_mole / u.nanometer**2))
+    x = np.linspace(0.0, 1.0, 100001)
+    curvature = np.max(2 * math.pi * x * 105 / (16 * math.pi) * (1 + 3 * x) * (1 - x) ** 3)
+    k_wall = k_w + abs(affinity) * fluid.kT * curvature / attractive.rc**2
+    plain_dt = critical_timestep(plain, probe).value_in_unit(u.picosecond)
+    expected = 1.0 / (1.0 / plain_dt + k_wall / (2.0 * zeta))
+    # rel 1e-5: the package reads max|W''| on a 1001-point grid, 1e-6 below the peak.
+    assert critical_timestep(attractive, probe).value_in_unit(u.picosecond) == pytest.approx(expected, rel=1e-5)
 
 
 def test_wall_melt_quick(tmp_path):
