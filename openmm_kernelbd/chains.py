@@ -12,7 +12,7 @@ discrete Gaussian statistics of ``rouse``.
 
 The bonds sit on top of the kernel free energy with no exclusions: the kernel
 density n_k is the coarse-grained density field of all monomers around
-particle k (MODEL.md eq 13), and the monomers of a bonded neighbour fill space
+particle k (docs/theory.md eq 2.5), and the monomers of a bonded neighbour fill space
 like any other's. Leaving bonded pairs out would make a chain's own segments
 invisible to the EoS, so a melt would read too dilute near every chain.
 

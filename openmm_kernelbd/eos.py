@@ -1,7 +1,7 @@
 """Equations of state: the excess free energy that acts on the kernel density.
 
 An EoS here is a free energy density ``a_ex(rho)`` [energy/volume] of the mass
-density rho (MODEL.md section 4). Written per unit mass, ``phi(rho) = a_ex/rho``,
+density rho (docs/theory.md section 4). Written per unit mass, ``phi(rho) = a_ex/rho``,
 it does not depend on how many monomers a particle stands for; a particle of
 mass m carries ``f_ex(n) = m * phi(m n)`` (eq 14). Everything follows from phi:
 
@@ -102,7 +102,7 @@ class EquationOfState(ABC):
 
 @dataclass(frozen=True)
 class Helfand(EquationOfState):
-    """Helfand's quadratic EoS (HFD, MODEL.md eqs 19-22).
+    """Helfand's quadratic EoS (HFD, docs/theory.md eqs 4.1-4.3).
 
     ``a_ex(rho) = (rho/rho_r - 1)^2 / (2 kappa_r)``, so
     ``P_ex = ((rho/rho_r)^2 - 1)/(2 kappa_r)`` and ``1/kappa_ex = (rho/rho_r)^2/kappa_r``.
@@ -181,7 +181,7 @@ class Helfand(EquationOfState):
 
 @dataclass(frozen=True)
 class SanchezLacombe(EquationOfState):
-    """Sanchez-Lacombe EoS (MODEL.md eqs 47-48), rt = rho/rho*, Tt = T/T*::
+    """Sanchez-Lacombe EoS (docs/theory.md eqs 4.7-4.9), rt = rho/rho*, Tt = T/T*::
 
         phi   = (P*/rho*) (-rt + Tt (1/rt - 1) ln(1 - rt))
         P_ex  = P* (-rt^2 - Tt (ln(1 - rt) + rt))

@@ -6,7 +6,7 @@ float methods ``f_ex``, ``p_ex`` and ``f_ex_expression`` work in number
 density [nm^-3] and are what the force and the tests use.
 
 Total pressure and compressibility include the particles' ideal-gas term
-(MODEL.md eqs 20-21)::
+(docs/theory.md eqs 4.2-4.3)::
 
     P(n)       = P_ex(n) + n kT
     1/kappa(n) = 1/kappa_ex(n) + n kT

@@ -69,7 +69,7 @@ def _settings(temperature, friction_gamma, timestep) -> tuple[float, float, floa
 
 
 def euler_maruyama_integrator(temperature, friction_gamma, timestep) -> openmm.BrownianIntegrator:
-    """OpenMM's ``BrownianIntegrator``: explicit Euler-Maruyama (MODEL.md eq 30).
+    """OpenMM's ``BrownianIntegrator``: explicit Euler-Maruyama (docs/theory.md eq 6.1).
 
     Parameters
     ----------

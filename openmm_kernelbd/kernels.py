@@ -1,12 +1,12 @@
 """Weighting kernels w(r) that turn particle positions into a density.
 
 A kernel here is a polynomial in ``x = r/rc`` on ``0 <= x < 1`` and zero beyond,
-normalised so that its integral over 3D space is 1 (MODEL.md eq 24). The
+normalised so that its integral over 3D space is 1 (docs/theory.md eq 2.1). The
 polynomial coefficients are the single definition from which both the numpy
 functions (value, first and second derivative) and the OpenMM expression are
 generated, so the two cannot drift apart.
 
-Lucy's kernel (MODEL.md eq 69)::
+Lucy's kernel (docs/theory.md eq 2.2)::
 
     w(r) = 105/(16 pi rc^3) (1 + 3 r/rc) (1 - r/rc)^3
          = 105/(16 pi rc^3) (1 - 6 x^2 + 8 x^3 - 3 x^4)

@@ -28,7 +28,7 @@ from .stability.estimate import warn_near_critical
 
 @dataclass(frozen=True)
 class BrownianDynamics:
-    """Settings of a Brownian (position Langevin) run, MODEL.md eq 30.
+    """Settings of a Brownian (position Langevin) run, docs/theory.md eq 6.1.
 
     Parameters
     ----------
@@ -80,7 +80,7 @@ class KernelBDModel:
     kernel : PolynomialKernel
         Lucy's kernel by default.
     square_gradient : Quantity [energy * length^5], optional
-        kappa_SG of the square-gradient term (MODEL.md eq 3), added to every
+        kappa_SG of the square-gradient term (docs/theory.md eq 9.1), added to every
         System as its own force (``forces.square_gradient``, numba) when given;
         None (the default) leaves it out. Per molecule (J m^5) or molar
         (kJ/mol nm^5).

@@ -6,7 +6,7 @@ speak of), so it is meaningless here. Under BD the kinetic part is the ideal
 ``N kT/V`` exactly and
 the configurational part comes from the energy:
 
-- ``virial_pressure``: the pair virial of MODEL.md section 3. The force on i
+- ``virial_pressure``: the pair virial of docs/theory.md eq 5.1. The force on i
   from j is ``F_ij = -Cw (f'(n_i) + f'(n_j)) w'(r_ij) r_ij/r_ij`` with
   ``f' = P_ex/n^2``, so ``P_ab = N kT/V delta_ab + (1/V) sum_{i<j} r_ij,a F_ij,b``.
   The full tensor is returned (interfaces need its anisotropy).

@@ -1,4 +1,4 @@
-"""Reduced units (MODEL.md section 1) and the mapping to real ones.
+"""Reduced units (docs/theory.md section 1) and the mapping to real ones.
 
 ``sigma_r = nr^(-1/3)``, ``eps_r = kT``, ``m_r = m``,
 ``tau_r = sigma_r sqrt(m_r/eps_r)``. Outcomes depend only on the reduced

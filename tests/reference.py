@@ -1,7 +1,7 @@
-"""A brute-force numpy twin of the model, written from MODEL.md, not from the package.
+"""A brute-force numpy twin of the model, written from docs/theory.md, not from the package.
 
 All pairs by minimum image, Lucy's kernel in its closed form (eq 69), the EoS
-free energies and pressures as printed in MODEL.md section 4. Units: nm,
+free energies and pressures as printed in docs/theory.md section 4. Units: nm,
 kJ/mol, dalton, K, as in OpenMM.
 """
 
@@ -77,7 +77,7 @@ def densities(positions, box, rc, cw):
 
 
 def energy_and_forces(positions, box, rc, cw, eos):
-    """Energy sum_k f(n_k) [kJ/mol] and the symmetric force of MODEL.md section 3 [kJ/mol/nm]."""
+    """Energy sum_k f(n_k) [kJ/mol] and the symmetric force of docs/theory.md eq 3.3 [kJ/mol/nm]."""
     n = densities(positions, box, rc, cw)
     i, j, d, r = pair_geometry(positions, box)
     fprime = eos.p(n) / n**2  # df/dn = P_ex/n^2

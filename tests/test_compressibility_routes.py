@@ -1,4 +1,4 @@
-"""The two compressibility routes of MODEL.md section 6 agree on a simulated fluid.
+"""The two compressibility routes of docs/theory.md section 11 agree on a simulated fluid.
 
 A stiff (kt_r = 0.03, like the Table 1 melt), well-resolved (Nc = 128) Helfand
 fluid in reduced units, NPT at P~ = 0 and P~ = 1 with independent seeds:

@@ -48,7 +48,7 @@ def test_smooth_at_the_cutoff():
 
 
 def test_self_term_is_8_75_over_nc():
-    # MODEL.md section 2: w(0)/n = 8.75/Nc.
+    # docs/theory.md eq 2.6: w(0)/n = 8.75/Nc.
     for nc in (32, 128, 256):
         n = 1.3
         rc = cutoff_from_neighbors(nc, n)

@@ -37,7 +37,7 @@ MSD_SIGMAS = 4.0
 # DCD stores float32 Angstrom: 2^-24 relative; 1e-6 of the coordinate scale.
 DCD_RTOL = 1e-6
 
-# HDPE of Table 1 (MODEL.md section 1).
+# HDPE of Table 1 (docs/theory.md section 1).
 MONOMER_MASS = 14.02658  # g/mol
 HDPE_RHO = 766.947  # kg/m^3
 HDPE_KAPPA = 4.8881  # 1/GPa
@@ -87,7 +87,7 @@ MAPPINGS = [
 
 
 def reduced_scales(mapping):
-    """sigma_r [nm], kT [kJ/mol], tau_r [ps] from MODEL.md section 1 (nm sqrt(Da mol/kJ) = ps)."""
+    """sigma_r [nm], kT [kJ/mol], tau_r [ps] from docs/theory.md section 1 (nm sqrt(Da mol/kJ) = ps)."""
     sigma = mapping.number_density ** (-1.0 / 3.0)
     kt = R_KJ * mapping.temperature
     return sigma, kt, sigma * math.sqrt(mapping.mass / kt)
@@ -122,7 +122,7 @@ def test_from_reduced_gives_the_requested_reduced_numbers_and_different_real_one
         zeta_got = ru.to_reduced("friction", dynamics.friction)
         assert zeta_got == pytest.approx(zeta_red, rel=DERIVED_RTOL)
         assert dt_red / zeta_got == pytest.approx(DT_OVER_ZETA, rel=DERIVED_RTOL)
-        # The same numbers from the real values, computed here (MODEL.md section 1).
+        # The same numbers from the real values, computed here (docs/theory.md section 1).
         dt = dynamics.timestep.value_in_unit(u.picosecond)
         zeta = dynamics.friction.value_in_unit(u.dalton / u.picosecond)
         assert (dt / tau) / (zeta * tau / mapping.mass) == pytest.approx(DT_OVER_ZETA, rel=DERIVED_RTOL)
@@ -179,7 +179,7 @@ def test_npt_trajectory_and_box_in_reduced_units_do_not_depend_on_the_mapping():
         dynamics = dataclasses.replace(dynamics, barostat_interval=5)
         runs.append(reduced_run(model, dynamics, reduced_scales(mapping)[0]))
     (s1, b1, x1, box1), (s2, b2, x2, box2) = runs
-    # Initial box from the EoS at P~ (MODEL.md section 4, reduced closed form).
+    # Initial box from the EoS at P~ (docs/theory.md eq 4.4, reduced closed form).
     n_eos = -KT_R + math.sqrt(KT_R**2 + 2 * KT_R * P_RED + 1)
     assert b1 == pytest.approx((N_INVARIANCE / n_eos) ** (1 / 3), rel=1e-10)
     assert b2 == pytest.approx(b1, rel=1e-12)
@@ -434,7 +434,7 @@ def test_default_box_comes_from_the_eos_density(hdpe):
     npt = BrownianDynamics(timestep=1.0 * u.picosecond, friction=friction, pressure=pressure)
     nvt = BrownianDynamics(timestep=1.0 * u.picosecond, friction=friction)
     rho_eos = hdpe.fluid.equilibrium_density(pressure).value_in_unit(u.kilogram / u.meter**3)
-    # MODEL.md section 4 closed form, SI arithmetic: n~ = -kt + sqrt(kt^2 + 2 kt P~ + 1).
+    # docs/theory.md eq 4.4 closed form, SI arithmetic: n~ = -kt + sqrt(kt^2 + 2 kt P~ + 1).
     nr = HDPE_RHO / m_kg
     kt = K_B * 450.0
     kt_r = HDPE_KAPPA * 1e-9 * nr * kt

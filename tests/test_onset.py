@@ -39,7 +39,7 @@ def _lucy_transform(q):
 
 def test_lucy_band_holds_the_stiffest_wavenumbers_of_both_terms():
     q_low, q_high = stiff_band(LUCY)
-    assert stiffest_wavenumber(LUCY) == pytest.approx(3.35, abs=0.01)  # MODEL.md section 5
+    assert stiffest_wavenumber(LUCY) == pytest.approx(3.35, abs=0.01)  # docs/theory.md section 8
     q = np.linspace(0.05, 12.0, 2400)
     w = np.array([_lucy_transform(v) for v in q])
     eos, sg = q**2 * w**2, q**4 * w**2

@@ -1,6 +1,6 @@
 """The square-gradient term (square_gradient.py) against a numpy twin, finite differences and box scaling.
 
-The twin below is written from MODEL.md section 3, not from the package:
+The twin below is written from docs/theory.md section 9.1, not from the package:
 all pairs by minimum image, Lucy's kernel in closed form, and forces by
 complex-step differentiation of the twin's energy (exact to round-off and
 independent of the chain-rule algebra of the package).

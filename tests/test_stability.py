@@ -22,7 +22,7 @@ QUIET_FRACTION, LOUD_FRACTION = 0.8, 1.2
 
 
 def test_lucy_stiffness_matches_model_md():
-    # MODEL.md section 5: max_k k^2 w^(k)^2 = 4.2755/rc^2, peak at k rc = 3.35.
+    # docs/theory.md eq 8.3: max_k k^2 w^(k)^2 = 4.2755/rc^2, peak at k rc = 3.35.
     assert kernel_stiffness(LUCY) == pytest.approx(4.2755, abs=1e-4)
 
 

@@ -16,7 +16,7 @@ diffusion          nm^2/ps
 friction           amu/ps        (OpenMM's mass * gamma)
 =================  ==================
 
-The measurements follow Section 6 of ``MODEL.md``: equilibrium density, compressibility
+The measurements follow docs/theory.md section 11: equilibrium density, compressibility
 from two pressures, from NPT volume fluctuations or from the structure factor S(k -> 0),
 self-diffusion from the MSD of unwrapped positions, and g(r). (The NVT pressure slope,
 which runs simulations, is ``measure.nvt_pressure_slope``.)

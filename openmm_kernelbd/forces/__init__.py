@@ -1,6 +1,6 @@
 """The model's forces, and the registry of EoS-force backends that the builder asks.
 
-Each backend builds the same kernel-density EoS energy (MODEL.md eq 13-14):
+Each backend builds the same kernel-density EoS energy (docs/theory.md eqs 2.5, 3.1):
 
 ==========  ===========================================  ==================
 backend     implementation                               platforms

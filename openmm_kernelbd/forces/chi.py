@@ -3,7 +3,7 @@
 Hybrid particle-field models write the A/B incompatibility as
 ``(chi kT / n_r) int n_A(r) n_B(r) dr`` (docs/blend/README.md derives it);
 on the kernel, with n_B seen by each A particle through the same
-renormalised kernel as the EoS (MODEL.md eq 13, 27), it is the pair sum::
+renormalised kernel as the EoS (docs/theory.md eq 2.5), it is the pair sum::
 
     E_chi = (chi kT / n_r) sum_{i in A} sum_{j in B} Cw w(r_ij)
 

@@ -2,7 +2,7 @@
 
 Pass 1 (ParticlePair computed value) sums the kernel over neighbours; a
 SingleParticle computed value adds the self term ``w(0)`` (OpenMM leaves the
-i == j pair out, MODEL.md eq 13 keeps it) and applies the renormalisation Cw;
+i == j pair out, docs/theory.md eq 2.5 keeps it) and applies the renormalisation Cw;
 the energy is the EoS free energy of each particle's density::
 
     nsum_k = sum_{j != k} w(r_jk)                  [ParticlePair]
@@ -10,7 +10,7 @@ the energy is the EoS free energy of each particle's density::
     E      = sum_k f_ex(n_k)                       [SingleParticle energy]
 
 OpenMM differentiates this through both passes, which gives the symmetric
-force of MODEL.md section 3. ``Cw`` is a global parameter so that calibration
+force of docs/theory.md section 3. ``Cw`` is a global parameter so that calibration
 can change it in a live Context.
 
 Two particles at exactly the same position get NaN forces: OpenMM's chain

@@ -1,6 +1,6 @@
 """The square-gradient (SG) term of the free energy, an opt-in ``openmm.PythonForce``.
 
-MODEL.md section 3 (eq 3), discretised on the particles::
+docs/theory.md section 9.1 (eq 9.1), discretised on the particles::
 
     n_k    = Cw (w(0) + sum_{j != k} w(r_jk))                  density, self term included
     g_k    = Cw sum_{j != k} w'(r_jk) (r_k - r_j)/r_jk          grad n_k (the self term has none)

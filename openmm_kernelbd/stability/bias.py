@@ -11,7 +11,7 @@ about ``m = Cw (n + w(0))`` (the mean of n_i in an ideal gas), the energy's quad
     beta_k = 2 N A_k / kT = (n/kT) (2 f'(m) Cw w^_k + f''(m) n Cw^2 w^_k^2),
 
 w^ the kernel's Fourier transform. Only the EoS curvature is kept here,
-``beta_k = Cw^2 w^_k^2 n (1/(kappa_ex n^2) + kappa_SG k^2) / kT`` (the stiffness of MODEL.md section 5,
+``beta_k = Cw^2 w^_k^2 n (1/(kappa_ex n^2) + kappa_SG k^2) / kT`` (the stiffness of docs/theory.md section 8,
 ``x_k = c_k beta_k`` reaching 2 at the linear-stability estimate): the first
 term, a soft pair repulsion ``2 f'(m) Cw w(r)`` from the self term's density
 offset, makes beta negative where w^ < 0 and, taken alone at small kt_r,

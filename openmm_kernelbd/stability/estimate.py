@@ -4,7 +4,7 @@ Pure functions of the model; nothing here runs a simulation. The run-time
 guard is ``stability.guard.StabilityGuard``; measuring the critical step by
 bisection is a workflow, ``workflows.critical_step``.
 
-The estimate is the linear-stability bound derived in MODEL.md section 5 (not
+The estimate is the linear-stability bound derived in docs/theory.md section 8 (not
 the paper's lost fit): the stiffest density mode of wave number k has
 per-particle stiffness ``K = k^2 w^(k)^2 / (kappa_ex n)``, so Euler is stable for
 ``dt < 2 zeta kappa_ex(n) n rc^2 / max_q q^2 w^(q)^2`` (q = k rc), which for

@@ -114,7 +114,7 @@ class StabilityGuard:
         raise SimulationBlowUp(
             f"blow-up detected at step {step}: {cause}. Time step {self.dynamics.dt:.4g} ps; the "
             f"linear-stability estimate of the largest stable step is {estimate} "
-            f"(MODEL.md section 5). Use a smaller time step or a longer kernel."
+            f"(docs/theory.md section 8). Use a smaller time step or a longer kernel."
         )
 
     def check(self, step: int, state) -> None:

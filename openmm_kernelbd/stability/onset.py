@@ -3,7 +3,7 @@
 Pure functions of positions, box and kernel (no runs); ``StabilityGuard`` uses them.
 
 Why the stiff modes. The force on a density mode of wave vector k is
-proportional to ``k^2 w^(k)^2`` times the EoS stiffness (MODEL.md section 5),
+proportional to ``k^2 w^(k)^2`` times the EoS stiffness (docs/theory.md section 8),
 largest at ``q* = k* rc`` (3.35 for Lucy) whatever the EoS; a square-gradient
 term multiplies it by ``1 + (kappa/kappa*) q^2`` and moves the peak up to
 q rc ~ 4.5. Both peaks follow from the kernel alone: ``stiff_band`` spans them.

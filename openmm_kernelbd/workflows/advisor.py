@@ -13,7 +13,7 @@ chart row is one scene, Nc, integrator and dt/dt_crit with, all with standard er
 - cost: ms/step from the cost model (``cost_model``, measured once), as wall seconds
   per unit of reduced time per particle, with the model's error.
 
-Outcomes depend on the reduced compressibility kt_r, Nc and dt/dt_crit (MODEL.md
+Outcomes depend on the reduced compressibility kt_r, Nc and dt/dt_crit (docs/theory.md
 section 1), so a user's fluid is matched to the chart scene of nearest kt_r, and the
 time step is that fraction of the fluid's own predicted dt_crit.
 

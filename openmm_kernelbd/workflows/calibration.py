@@ -1,4 +1,4 @@
-"""Calibration: make the density and the diffusion exact (MODEL.md sections 2 and 5).
+"""Calibration: make the density and the diffusion exact (docs/theory.md section 7).
 
 The kernel density of a fluid is biased (the self term, the correlation hole),
 so an NPT run settles off the EoS density, and the dynamics come out slower

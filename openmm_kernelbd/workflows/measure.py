@@ -1,7 +1,7 @@
 """Measure a scene: run it, then compare with the exact EoS and Einstein values.
 
 ``measure_run`` runs one simulation with a ``KernelStateReporter`` CSV and an
-unwrapped DCD (with ``topology.pdb`` beside it) in a folder, then reads them back (MODEL.md section 6):
+unwrapped DCD (with ``topology.pdb`` beside it) in a folder, then reads them back (docs/theory.md section 11):
 
 - density: box number density N/V, equilibration cut, block error, against
   n_eos (NPT: the EoS density at the pressure; NVT: the box density);
