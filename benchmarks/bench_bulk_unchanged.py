@@ -18,7 +18,6 @@ lock:
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import subprocess
@@ -35,6 +34,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 import openmm_kernelbd
+from openmm_kernelbd.scripting import script_parser
 assert openmm_kernelbd.__file__.startswith(sys.argv[1]), openmm_kernelbd.__file__
 scene = hdpe_melt(32, 1.0)
 model = KernelBDModel(scene.fluid, n_neighbors=128)
@@ -56,11 +56,10 @@ def measure(tree: Path, steps: int) -> float:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, quick=None)
     parser.add_argument("--baseline", type=Path, required=True, help="source tree of the baseline (its openmm_kernelbd/)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     sys.path.insert(0, str(HERE))
     from openmm_kernelbd.provenance import describe_machine

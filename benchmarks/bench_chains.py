@@ -16,9 +16,7 @@ the CPU time of one evaluation of that group's forces against one step::
 
 from __future__ import annotations
 
-import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -30,6 +28,7 @@ from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 
 def simulations(n, nc, backend, chain_length, seed=2):
@@ -48,9 +47,7 @@ def simulations(n, nc, backend, chain_length, seed=2):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--output", type=Path, default=Path("docs/chains"))
+    parser = script_parser(__doc__, out="docs/chains", out_flag="--output")
     parser.add_argument("--particles", type=int, default=2000)
     parser.add_argument("--nc", type=float, default=64.0)
     parser.add_argument("--steps", type=int, default=50, help="steps per timed block")
@@ -91,7 +88,7 @@ def main(argv=None):
     lines = [
         "# The springs' share of a chain-melt step",
         "",
-        f"Command: `flock /tmp/kbd-timing.lock python benchmarks/bench_chains.py {' '.join(argv if argv is not None else sys.argv[1:])}`  ",
+        f"Command: `flock /tmp/kbd-timing.lock python benchmarks/bench_chains.py {arguments_text(argv)}`  ",
         f"Machine: {describe_machine()}; load average before {load_before}, after {load_after}.",
         "",
         f"Table 1 HDPE melt, Nm = 32, N = {args.particles} in chains of 20, Nc = {args.nc:g}, NVT, dt = 0.1 dt_crit; "

@@ -17,7 +17,6 @@ is kept. The load average is recorded before and after. Writes
 
 from __future__ import annotations
 
-import argparse
 import csv
 import statistics
 import time
@@ -30,6 +29,7 @@ from openmm_kernelbd.workflows.cost_model import fit, write_fit
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("backend", "integrator", "threads", "particles", "nc", "ms_per_step", "ms_min", "ms_max", "steps_per_pass")
@@ -50,12 +50,10 @@ def load() -> str:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output", type=Path, default=ROOT / "docs" / "benchmarks")
+    parser = script_parser(__doc__, out=ROOT / "docs" / "benchmarks", out_flag="--output")
     parser.add_argument("--fit", type=Path, default=ROOT / "openmm_kernelbd" / "data" / "cost_model.csv")
     parser.add_argument("--passes", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=0.15, help="target seconds per timing")
-    parser.add_argument("--quick", action="store_true")
     parser.add_argument("--from-csv", action="store_true", help="refit and rewrite the report from --output/cost_model.csv")
     args = parser.parse_args(argv)
     if args.from_csv:

@@ -19,7 +19,6 @@ Writes ``bench_force.md`` (table, profile, command, machine) and
 
 from __future__ import annotations
 
-import argparse
 import csv
 import datetime
 import os
@@ -38,6 +37,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 PHASES = ("cell_list", "density_pass", "eos", "force_pass", "reduce")
 
@@ -235,9 +235,7 @@ def markdown(rows, profiles, info, command, threads, load_before, load_after, qu
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="tiny smoke run (seconds), for the tests")
-    parser.add_argument("--output", type=Path, default=Path("docs/benchmarks"), help="folder for the .md and .csv")
+    parser = script_parser(__doc__, out="docs/benchmarks", out_flag="--output", out_help="folder for the .md and .csv", quick="tiny smoke run (seconds), for the tests")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--neighbors", type=int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -250,7 +248,7 @@ def main(argv=None) -> int:
     load_before = os.getloadavg()[0]
     rows, profiles = run(args.sizes, args.neighbors, threads, args.seconds, args.repeats)
     load_after = os.getloadavg()[0]
-    command = "python benchmarks/bench_force.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     args.output.mkdir(parents=True, exist_ok=True)
     text = markdown(rows, profiles, machine(), command.strip(), threads, load_before, load_after, args.quick)
     (args.output / "bench_force.md").write_text(text)

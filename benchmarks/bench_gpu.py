@@ -14,11 +14,8 @@ wheel matching the driver's CUDA version).
 
 from __future__ import annotations
 
-import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import openmm
 import openmm.unit as unit
@@ -26,6 +23,7 @@ import openmm.unit as unit
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 
 def device_name(context) -> str:
@@ -60,21 +58,19 @@ def time_one(n_particles, nc, platform, precision, steps, repeats) -> dict:
 
 
 def main(argv=None) -> list[dict]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = script_parser(__doc__, quick="N = 1000, Nc = 32, 10 steps")
     parser.add_argument("--platform", default="CUDA")
     parser.add_argument("--precision", default="mixed", help="CUDA/OpenCL precision: single, mixed, double")
     parser.add_argument("--particles", type=int, nargs="+", default=[10_000, 30_000, 100_000, 300_000, 1_000_000])
     parser.add_argument("--nc", type=float, default=128)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("--quick", action="store_true", help="N = 1000, Nc = 32, 10 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.nc, args.steps, args.repeats = [1000], 32, 10, 1
     rows = [time_one(n, args.nc, args.platform, args.precision, args.steps, args.repeats) for n in args.particles]
     lines = [f"Device: {rows[0]['device']}, precision {args.precision}; command: `python benchmarks/bench_gpu.py "
-             f"{' '.join(argv if argv is not None else sys.argv[1:])}`; median of {args.repeats} x {args.steps} steps.", "",
+             f"{arguments_text(argv)}`; median of {args.repeats} x {args.steps} steps.", "",
              "| N | Nc | ms/step | ns/day | particle-steps/s |", "|---|---|---|---|---|"]
     lines += [f"| {r['N']} | {r['Nc']:g} | {r['ms_per_step']:.3f} | {r['ns_per_day']:.1f} | {r['particle_steps_per_s']:.3g} |" for r in rows]
     text = "\n".join(lines)

@@ -44,7 +44,6 @@ Writes ``lammps.md`` and ``lammps.csv`` to --output (docs/benchmarks by default)
 
 from __future__ import annotations
 
-import argparse
 import csv
 import datetime
 import math
@@ -60,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from openmm_kernelbd.export import lammps as lammps_input
+from openmm_kernelbd.scripting import command_line, script_parser
 
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".venv-lammps"
@@ -506,10 +506,8 @@ def machine_info(lmp) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="N = 500, Nc = 32, one thread, few steps (seconds)")
+    parser = script_parser(__doc__, out="docs/benchmarks", out_flag="--output", out_help="folder for lammps.md and lammps.csv", quick="N = 500, Nc = 32, one thread, few steps (seconds)")
     parser.add_argument("--check-only", action="store_true", help="only the LAMMPS/numba agreement, no timing")
-    parser.add_argument("--output", type=Path, default=Path("docs/benchmarks"), help="folder for lammps.md and lammps.csv")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--neighbors", type=int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -521,7 +519,7 @@ def main(argv=None) -> int:
         args.sizes, args.neighbors, args.threads, args.repeats, args.seconds = [500], [32], [1], 3, 0.05
     sys.path.insert(0, str(HERE))  # bench_force
     lmp = lmp_executable(create=True)
-    command = "python benchmarks/bench_lammps.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     start = time.perf_counter()
     rows, checks, breakdowns = [], [], {}
     with tempfile.TemporaryDirectory(prefix="bench_lammps_") as tmp:

@@ -25,7 +25,6 @@ timing lock::
 
 from __future__ import annotations
 
-import argparse
 import csv
 import datetime
 import os
@@ -43,6 +42,7 @@ from openmm_kernelbd.export import lammps
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 LOOP = re.compile(r"^Loop time of (\S+) on (\d+) procs for (\d+) steps", re.M)
 MEMORY = re.compile(r"^Per MPI rank memory allocation \(min/avg/max\) = (\S+) \| (\S+) \| (\S+) Mbytes", re.M)
@@ -80,17 +80,15 @@ def time_lammps(folder: Path, steps: int, ranks: int) -> tuple[float, dict]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, out="docs/lammps")
     parser.add_argument("--sizes", type=int, nargs="+", default=[16000, 128000])
     parser.add_argument("--nc", type=float, default=128)
     parser.add_argument("--seconds", type=float, default=3.0, help="about this long per repeat (sets the step count)")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/lammps"))
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.seconds, args.repeats = [2000], 32, 0.3, 2
-    command = "python benchmarks/bench_lammps_scaling.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows, breakdowns, loads = [], {}, {}
     started = time.perf_counter()

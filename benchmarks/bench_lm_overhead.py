@@ -13,7 +13,6 @@ integrator, load recorded. Writes lm_overhead.md to --output.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ import openmm
 from openmm_kernelbd import units
 from openmm_kernelbd.integrators import leimkuhler_matthews_integrator
 from openmm_kernelbd.provenance import describe_machine
+from openmm_kernelbd.scripting import script_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPERATURE, GAMMA, DT = 450.0, 10.0, 0.01
@@ -81,11 +81,9 @@ KINDS = ("BrownianIntegrator", "LM (package)", "LM, barostat hook, no first-step
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output", type=Path, default=ROOT / "docs" / "benchmarks")
+    parser = script_parser(__doc__, out=ROOT / "docs" / "benchmarks", out_flag="--output")
     parser.add_argument("--particles", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--passes", type=int, default=7)
-    parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.passes = [300], 2

@@ -8,10 +8,8 @@ estimate; each signal timed in interleaved repeats, medians reported.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -23,6 +21,7 @@ from openmm_kernelbd.stability.onset import amplification, band_power, band_wave
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 
 def signals(simulation, model, dynamics):
@@ -67,8 +66,7 @@ def signals(simulation, model, dynamics):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--out", type=Path, default=Path("docs/critical_timestep/signal_cost.md"))
+    parser = script_parser(__doc__, out="docs/critical_timestep/signal_cost.md", quick=None)
     parser.add_argument("--repeats", type=int, default=15)
     args = parser.parse_args(argv)
     lines = ["# Cost of one check of each onset signal", "",

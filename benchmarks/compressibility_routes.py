@@ -21,7 +21,6 @@ are written at the end.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import time
@@ -34,6 +33,7 @@ from openmm_kernelbd.workflows.measure import npt_compressibility, nvt_pressure_
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 FIELDS = ("nc", "route", "steps", "delta", "number_density", "ratio", "ratio_err", "cpu_s", "cpu_s_to_1pc")
 
@@ -50,15 +50,13 @@ def row(nc, route, steps, delta, density, ratio, cpu):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="600 particles, Nc = 64, short runs")
     parser.add_argument("--particles", type=int, default=2000)
     parser.add_argument("--nc", type=float, nargs="+", default=[64, 128, 256])
     parser.add_argument("--slope-steps", type=int, default=6000)
     parser.add_argument("--check-steps", type=int, default=4000, help="slope steps of the delta = 2 and 5 %% checks at Nc = 128")
     parser.add_argument("--bench-steps", type=int, default=2500, help="slope steps of the 1 %% benchmark at Nc = 128")
     parser.add_argument("--npt-steps", type=int, default=14000)
-    parser.add_argument("--quick", action="store_true", help="600 particles, Nc = 64, short runs")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.nc, args.slope_steps, args.check_steps, args.bench_steps, args.npt_steps = 600, [64], 400, 400, 400, 1000

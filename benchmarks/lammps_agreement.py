@@ -10,9 +10,7 @@ platform; LAMMPS's from ``lmp -in in.kernelbd -var steps 0``. Writes agreement.m
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 import tempfile
 
 import numpy as np
@@ -23,11 +21,11 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.export import lammps
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
+from openmm_kernelbd.scripting import command_line, script_parser
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/lammps"))
+    parser = script_parser(__doc__, out="docs/lammps", quick=None)
     args = parser.parse_args(argv)
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=32)
@@ -39,7 +37,7 @@ def main(argv=None) -> int:
     forces = state.getForces(asNumpy=True).value_in_unit(u.kilojoule_per_mole / u.nanometer)
     positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
     box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
-    command = "python benchmarks/lammps_agreement.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = [
         "# LAMMPS against the numba backend on the write_lammps input",
         "",

@@ -25,7 +25,6 @@ memory per atom it reads from scaling.csv.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -38,6 +37,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.export import lammps
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 TOTAL = 10**8
 BYTES_PER_GHOST_PER_STEP = 8 * (3 + 1 + 1 + 3)  # x forward, rho reverse, fp forward, f reverse
@@ -51,15 +51,14 @@ def measured_memory(scaling_csv: Path) -> tuple[float, int, float]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/lammps"))
+    parser = script_parser(__doc__, out="docs/lammps", quick=None)
     parser.add_argument("--per-rank", type=int, nargs="+", default=[10**5, 10**6])
     args = parser.parse_args(argv)
     mb, n_measured, ghosts_measured = measured_memory(args.out / "scaling.csv")
     bytes_per_atom = mb * 1e6 / (n_measured + ghosts_measured)
     scene = hdpe_melt(32, 1.0)
     n = scene.fluid.reference_number_density
-    command = "python benchmarks/lammps_projection.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = [
         "# Projection to 10^8 particles (on paper)",
         "",

@@ -13,7 +13,6 @@ as they finish; the md and csv at the end.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 from pathlib import Path
@@ -25,19 +24,18 @@ from openmm_kernelbd.workflows.measure import nvt_pressure_slope
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import water
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("system", "cw", "number_density", "kappa_eos_per_gpa", "kappa_sim_per_gpa", "kappa_sim_per_gpa_err", "ratio", "ratio_err", "steps", "cpu_s")
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True)
     parser.add_argument("--systems", nargs="+", default=["W1t", "W10t", "W100t"])
     parser.add_argument("--particles", type=int, default=3000)
     parser.add_argument("--nc", type=float, default=256)
     parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
     if args.quick:
         args.systems, args.particles, args.nc, args.steps = ["W1t"], 600, 64, 300

@@ -27,10 +27,7 @@ more than the errors).
 
 from __future__ import annotations
 
-import argparse
 import csv
-import sys
-from pathlib import Path
 
 import openmm.unit as unit
 
@@ -42,6 +39,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import scene as named_scene
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 PRESSURE = 1 * unit.atmosphere
 THREADS = {"Threads": "1"}
@@ -116,7 +114,7 @@ def plot(rows, scenes, png) -> None:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/accuracy_speed", quick="HDPE, Nc = 64, one dt, both integrators, 300 particles, 400 steps")
     parser.add_argument("--scenes", nargs="+", default=["hdpe", "W1t"])
     parser.add_argument("--nc", type=float, nargs="+", default=[64, 128, 256])
     parser.add_argument("--dt-fractions", type=float, nargs="+", default=[0.1, 0.3, 0.6])
@@ -125,10 +123,8 @@ def main(argv=None) -> None:
     parser.add_argument("--steps", type=int, default=2000, help="steps of each of the pressure-slope runs")
     parser.add_argument("--cost-particles", type=int, default=2000, help="N at which the cost model prices a step")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("docs/accuracy_speed"))
-    parser.add_argument("--quick", action="store_true", help="HDPE, Nc = 64, one dt, both integrators, 300 particles, 400 steps")
     args = parser.parse_args(argv)
-    argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
+    argv_text = arguments_text(argv)
     if args.quick:
         args.scenes, args.nc, args.dt_fractions, args.particles, args.steps = ["hdpe"], [64], [0.3], 300, 400
     args.out.mkdir(parents=True, exist_ok=True)

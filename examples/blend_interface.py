@@ -39,12 +39,10 @@ quadrature (``kernel_square_gradient_theory``).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -66,6 +64,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
+from openmm_kernelbd.scripting import script_parser
 
 #: kJ/mol/nm^2 -> mN/m: 1e3 J / N_A per 1e-18 m^2, times 1e3 mN/N.
 MN_PER_M = 1e3 / 6.02214076e23 / 1e-18 * 1e3
@@ -204,9 +203,7 @@ def _bar(pressure: float) -> float:
 
 
 def parse(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a small box and short runs (seconds)")
-    parser.add_argument("--out", type=Path, default=Path("docs/blend"))
+    parser = script_parser(__doc__, out="docs/blend", quick="a small box and short runs (seconds)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--chis", type=float, nargs="+", help="chi values (default 0.5 1 2 4)")

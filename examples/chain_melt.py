@@ -24,10 +24,8 @@ trajectory.dcd, topology.pdb) to --work.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -50,6 +48,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
+from openmm_kernelbd.scripting import command_line, script_parser
 
 MODES = (1, 2, 3, 4, 5)
 #: Groups of chains for the error of MSD curves.
@@ -57,9 +56,7 @@ MSD_GROUPS = 10
 
 
 def parse(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a smoke run of seconds")
-    parser.add_argument("--out", type=Path, default=Path("docs/chains"))
+    parser = script_parser(__doc__, out="docs/chains", quick="a smoke run of seconds")
     parser.add_argument("--work", type=Path, default=None, help="run files (default: OUT/run)")
     parser.add_argument("--chains", type=int, default=100)
     parser.add_argument("--chain-length", type=int, default=20)
@@ -76,7 +73,7 @@ def parse(argv=None):
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--analyse-only", action="store_true", help="analyse the run files already in --work (no simulation)")
     args = parser.parse_args(argv)
-    args.command = "python examples/chain_melt.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    args.command = command_line(__file__, argv)
     if args.quick:
         args.chains, args.tau1, args.fluid_tau1, args.equilibration_tau1, args.frames = 8, 0.8, 0.3, 0.2, 20
     args.work = args.work or args.out / "run"

@@ -18,11 +18,9 @@ used here as a test of the bound, not as a blend anyone would simulate.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -31,6 +29,7 @@ from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.workflows.critical_step import measure_critical_timestep
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
+from openmm_kernelbd.scripting import script_parser
 
 FULL = dict(chis=(0.0, 16.0, 32.0, 64.0), n_particles=500, n_steps=1000, iterations=5)
 QUICK = dict(chis=(0.0, 64.0), n_particles=300, n_steps=300, iterations=1)
@@ -38,9 +37,7 @@ QUICK = dict(chis=(0.0, 64.0), n_particles=300, n_steps=300, iterations=1)
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/blend"))
+    parser = script_parser(__doc__, out="docs/blend")
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
     args.out.mkdir(parents=True, exist_ok=True)

@@ -23,13 +23,10 @@ term at a fraction of kappa* = rc^2/(kappa_r nr^2)):
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -47,6 +44,7 @@ from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 #: Particles per trial: at least this many, and enough for a box of 2.6 rc.
 MIN_PARTICLES = 1000
@@ -274,16 +272,14 @@ def label(point) -> str:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/critical_timestep", quick="one grid point, 600 steps, a 10 %% bracket")
     parser.add_argument("--steps", type=int, default=2000, help="steps per detector trial")
     parser.add_argument("--reference-steps", type=int, default=4000)
     parser.add_argument("--width", type=float, default=0.02, help="relative width of the detector's bracket")
-    parser.add_argument("--out", type=Path, default=Path("docs/critical_timestep"))
-    parser.add_argument("--quick", action="store_true", help="one grid point, 600 steps, a 10 %% bracket")
     parser.add_argument("--table1", action="store_true", help="instead: every Table 1 cell at 1.2x the estimate (table1.md)")
     parser.add_argument("--far", action="store_true", help="instead: the guard at the committed brackets and at 2-10x (far.md)")
     args = parser.parse_args(argv)
-    argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
+    argv_text = arguments_text(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.table1:
         table1(args, argv_text)

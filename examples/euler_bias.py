@@ -11,12 +11,9 @@ of ``openmm_kernelbd.stability.bias.sampling_bias`` (same N, same box).
 
 from __future__ import annotations
 
-import argparse
 import csv
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -28,6 +25,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 FRACTIONS = [0.05, 0.3, 0.6, 0.8, 0.9]
 #: (Nm, kt_rm, Nc, integrators)
@@ -69,12 +67,10 @@ def measure_point(point: dict) -> dict:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = script_parser(__doc__, out="docs/critical_timestep", quick="one case, two fractions, 400 steps")
     parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--out", type=Path, default=Path("docs/critical_timestep"))
-    parser.add_argument("--quick", action="store_true", help="one case, two fractions, 400 steps")
     args = parser.parse_args(argv)
-    argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
+    argv_text = arguments_text(argv)
     cases, fractions = CASES, FRACTIONS
     if args.quick:
         cases, fractions, args.steps = [(32, 1.0, 64, ("euler",))], [0.2, 0.8], 400

@@ -26,7 +26,6 @@ the calibrated Cw.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -41,6 +40,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes
 from openmm_kernelbd.workflows.measure import measure_run, read_state
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 HERE = Path(__file__).resolve().parent
 CALIBRATED = HERE.parent / "docs" / "water" / "table2.csv"
@@ -86,9 +86,7 @@ def run_point(name, cw, settings, out, seed, progress):
 
 
 def parse(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="W1t only, Nc = 64, 500 particles, 600 steps")
-    parser.add_argument("--out", type=Path, default=Path("docs/figure2"))
+    parser = script_parser(__doc__, out="docs/figure2", quick="W1t only, Nc = 64, 500 particles, 600 steps")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-progress", action="store_true")
     return parser.parse_args(argv)
@@ -138,7 +136,7 @@ def write(rows, settings, args, seconds, argv):
     figure.tight_layout()
     figure.savefig(args.out / "figure2.png", dpi=120)
 
-    command = "python examples/figure2_gr.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = [
         "# Figure 2: g(r) of water W1t, W10t, W100t with Cw = 1 and calibrated Cw",
         "",

@@ -56,13 +56,11 @@ of its reduction, kappa* = rc^2/(kappa_r nr^2).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import platform as host
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -83,6 +81,7 @@ from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT, kernel_density_gr
 from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 from openmm_kernelbd import units  # noqa: E402
+from openmm_kernelbd.scripting import command_line, script_parser
 
 #: kJ/mol/nm^2 -> mN/m: 1e3 J / N_A per 1e-18 m^2, times 1e3 mN/N.
 MN_PER_M = 1e3 / 6.02214076e23 / 1e-18 * 1e3
@@ -278,9 +277,7 @@ def measure_critical_step(model, friction, kappa, settings, seed=1):
 
 
 def parse(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="tiny film, short runs (seconds), no stability bisection")
-    parser.add_argument("--out", type=Path, default=Path("docs/free_film"))
+    parser = script_parser(__doc__, out="docs/free_film", quick="tiny film, short runs (seconds), no stability bisection")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--start", choices=("lattice", "random"), default="lattice", help="initial slab: jittered lattice or uniform random")
@@ -370,7 +367,7 @@ def main(argv=None):
     figure.savefig(args.out / "profiles.png", dpi=120)
     plt.close(figure)
 
-    command = "python examples/free_film.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_line(__file__, argv)
     lines = [
         "# Free film of HDPE melt: profile width and surface tension with the square gradient",
         "",

@@ -25,7 +25,6 @@ finishes: an interrupted grid resumes where it stopped. Blow-ups are recorded as
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -43,6 +42,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 KT_RM = (1.0, 0.1, 10.0)  # kt_rm = 1 first: the cells the docs compare most
 NC = (32, 64, 128, 256)
@@ -312,8 +312,7 @@ def report_rows(path, args):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/grid"))
+    parser = script_parser(__doc__, out="docs/grid", quick="kt_rm = 1, Nc = 64, dt 0.3, Euler, Nm = 32 and 128, 300 steps")
     parser.add_argument("--kt-rm", type=float, nargs="+", default=list(KT_RM))
     parser.add_argument("--nc", type=float, nargs="+", default=list(NC))
     parser.add_argument("--fractions", type=float, nargs="+", default=list(FRACTIONS))
@@ -324,12 +323,11 @@ def main(argv=None):
     parser.add_argument("--skip-grid", action="store_true", help="Figure 6 cells only")
     parser.add_argument("--grid-only", action="store_true", help="Figures 3-5 cells only, no Figure 6 cells")
     parser.add_argument("--report-only", action="store_true", help="write the tables and plots from OUT/scan.jsonl, run nothing")
-    parser.add_argument("--quick", action="store_true", help="kt_rm = 1, Nc = 64, dt 0.3, Euler, Nm = 32 and 128, 300 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.kt_rm, args.nc, args.fractions, args.integrators, args.universality_nm, args.steps = [1.0], [64], [0.3], ["euler"], [128], 300
     args.out.mkdir(parents=True, exist_ok=True)
-    command = "python examples/grid_figures.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     this = sys.modules[__name__]
     if __name__ == "__main__":  # scan workers import the function by this module's file name
         sys.path.insert(0, str(Path(__file__).resolve().parent))

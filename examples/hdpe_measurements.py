@@ -23,7 +23,6 @@ and ratios.png.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import time
@@ -36,6 +35,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 FIELDS = ("nc", "dt_ps", "dt_over_dt_crit", "density_ratio", "density_ratio_err",
           "kappa_slope_ratio", "kappa_slope_ratio_err", "kappa_fluct_ratio", "kappa_fluct_ratio_err",
@@ -118,7 +118,7 @@ def write_outputs(rows, args, out: Path) -> None:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/hdpe", quick="500 particles, Nc = 64, one time step, 400 steps")
     parser.add_argument("--nc", type=float, nargs="+", default=[64, 128], help="kernel neighbour counts Nc")
     parser.add_argument("--dt-fractions", type=float, nargs="+", default=[0.1, 0.3, 0.6], help="time steps as fractions of the estimated dt_crit")
     parser.add_argument("--particles", type=int, default=2000)
@@ -129,8 +129,6 @@ def main(argv=None) -> None:
     parser.add_argument("--frames", type=int, default=200, help="steps between trajectory frames")
     parser.add_argument("--platform", default="CPU")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("docs/hdpe"))
-    parser.add_argument("--quick", action="store_true", help="500 particles, Nc = 64, one time step, 400 steps")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     args.argv = list(argv) if argv is not None else __import__("sys").argv[1:]

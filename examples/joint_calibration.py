@@ -25,12 +25,9 @@ done; a rerun skips systems that have one (an interrupted run resumes).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import sys
 import time
-from pathlib import Path
 
 import mdtraj
 import numpy as np
@@ -42,6 +39,7 @@ from openmm_kernelbd.stability.guard import SimulationBlowUp
 from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 KG_M3 = unit.kilogram / unit.meter**3
 WATER_TARGET = dict(target_density=1000 * KG_M3, target_compressibility=0.5 / unit.gigapascal)
@@ -199,8 +197,7 @@ def plot(results, png):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/joint_calibration"))
+    parser = script_parser(__doc__, out="docs/joint_calibration", quick="PDMS only, 300 particles, 400 steps, 2 measurements")
     parser.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=SYSTEMS)
     parser.add_argument("--nc", type=float, default=64.0)
     parser.add_argument("--particles", type=int, default=500)
@@ -209,12 +206,11 @@ def main(argv=None):
     parser.add_argument("--max-iterations", type=int, default=5)
     parser.add_argument("--frame-interval", type=int, default=100)
     parser.add_argument("--progress", action="store_true")
-    parser.add_argument("--quick", action="store_true", help="PDMS only, 300 particles, 400 steps, 2 measurements")
     args = parser.parse_args(argv)
     if args.quick:
         args.systems, args.particles, args.steps, args.max_iterations, args.frame_interval = ["PDMS"], 300, 400, 2, 20
     args.out.mkdir(parents=True, exist_ok=True)
-    command = "python examples/joint_calibration.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv)
     args.command = command
     results = []
     for name in args.systems:

@@ -18,7 +18,6 @@ is not compared.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import time
@@ -35,6 +34,7 @@ from openmm_kernelbd.workflows.measure import measure_run
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import command_line, script_parser
 
 FIELDS = ("code", "ranks", "n_ratio", "n_ratio_err", "d_ratio", "d_ratio_err", "wall_s")
 
@@ -54,7 +54,7 @@ def lammps_measurement(folder: Path, model, dynamics, n_particles: int, steps: i
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, out="docs/lammps", quick="500 particles, Nc = 32, 1200 steps, 2 ranks (seconds)")
     parser.add_argument("--particles", type=int, default=2000)
     parser.add_argument("--nc", type=float, default=128)
     parser.add_argument("--steps", type=int, default=30000)
@@ -62,13 +62,11 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=100, help="steps between trajectory frames (both codes)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="LAMMPS MPI ranks, one run each")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--quick", action="store_true", help="500 particles, Nc = 32, 1200 steps, 2 ranks (seconds)")
     parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/lammps"))
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.nc, args.steps, args.thermo, args.frames, args.ranks = 500, 32, 1200, 10, 20, [2]
-    command = "python examples/lammps_scene.py " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
+    command = command_line(__file__, argv)
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=args.nc)
     pressure = 1.0 * u.atmosphere

@@ -14,11 +14,9 @@ stiffness (``stability`` module docstring).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -30,6 +28,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+from openmm_kernelbd.scripting import script_parser
 
 #: (k_w in kT/rc^2, affinity); k_w = None is no wall at all (a cubic bulk box of the same N).
 FULL = dict(walls=((None, 0.0), (100.0, 0.0), (1000.0, 0.0), (100.0, 10.0)), n_steps=1000, iterations=4, melt_rc=4.0)
@@ -51,9 +50,7 @@ def unstable(model, scene, dt, positions, box, n_steps, seed=1):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/wall"))
+    parser = script_parser(__doc__, out="docs/wall")
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
     args.out.mkdir(parents=True, exist_ok=True)

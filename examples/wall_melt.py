@@ -40,12 +40,10 @@ own range, as for the free surface (docs/free_film).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -65,6 +63,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
+from openmm_kernelbd.scripting import script_parser
 
 FULL = dict(nc=32, lateral_rc=4.0, melt_rc=6.0, runs=((0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (0.1, 0.0), (0.3, 0.0)),
             dt_fraction=0.25, equilibration_ps=2.0e4, production_ps=1.2e5, sample_ps=200.0, bin_nm=0.1)
@@ -182,9 +181,7 @@ def run_wall(scene, settings, ratio, affinity, seed, progress):
 
 
 def parse(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a small box and short runs (seconds)")
-    parser.add_argument("--out", type=Path, default=Path("docs/wall"))
+    parser = script_parser(__doc__, out="docs/wall", quick="a small box and short runs (seconds)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
     return parser.parse_args(argv)

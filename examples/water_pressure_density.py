@@ -11,7 +11,6 @@ virial pressure (``measure.sample_pressure``).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel, units  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.workflows.measure import measure_run, sample_pressure  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from water_table2 import KG_M3, PRESSURE, water_model  # noqa: E402
@@ -62,18 +62,16 @@ def curve(name, cw, dynamics, args) -> list[dict]:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/water_pressure", quick="W1t only, Nc = 64, 300 particles, 400 steps, two densities")
     parser.add_argument("--systems", nargs="+", default=["W1t", "W100t"])
     parser.add_argument("--nc", type=float, default=256)
     parser.add_argument("--particles", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=4000, help="steps per run")
     parser.add_argument("--densities", type=float, nargs="+", default=[0.97, 0.985, 1.0, 1.015, 1.03], help="in units of 1000 kg/m^3")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("docs/water_pressure"))
-    parser.add_argument("--quick", action="store_true", help="W1t only, Nc = 64, 300 particles, 400 steps, two densities")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
+    argv_text = arguments_text(argv)
     if args.quick:
         args.systems, args.nc, args.particles, args.steps, args.densities = ["W1t"], 64, 300, 400, [0.99, 1.01]
     args.out.mkdir(parents=True, exist_ok=True)

@@ -12,10 +12,8 @@ calibrated (Cw, then C_zeta) and reported beside the paper's Cw and C_zeta.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
-from pathlib import Path
 
 import matplotlib
 
@@ -29,6 +27,7 @@ from openmm_kernelbd.workflows.calibration import calibrate  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import TABLE_2  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
+from openmm_kernelbd.scripting import script_parser
 
 KG_M3 = unit.kilogram / unit.meter**3
 PRESSURE = 1 * unit.atmosphere
@@ -110,7 +109,7 @@ def write_outputs(rows, args) -> None:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/water", quick="W1t only, Nc = 64, 300 particles, 600 steps")
     parser.add_argument("--systems", nargs="+", default=list(TABLE_2), choices=list(TABLE_2))
     parser.add_argument("--nc", type=float, default=256)
     parser.add_argument("--particles", type=int, default=1000)
@@ -118,8 +117,6 @@ def main(argv=None) -> None:
     parser.add_argument("--dt-fraction", type=float, default=0.1)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("docs/water"))
-    parser.add_argument("--quick", action="store_true", help="W1t only, Nc = 64, 300 particles, 600 steps")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     args.argv = list(argv) if argv is not None else sys.argv[1:]
