@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from openmm_kernelbd.scripting import script_parser
+
 HERE = Path(__file__).resolve().parent.parent
 
 MEASURE = r"""
@@ -34,7 +36,6 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
 import openmm_kernelbd
-from openmm_kernelbd.scripting import script_parser
 assert openmm_kernelbd.__file__.startswith(sys.argv[1]), openmm_kernelbd.__file__
 scene = hdpe_melt(32, 1.0)
 model = KernelBDModel(scene.fluid, n_neighbors=128)

@@ -48,7 +48,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser  # noqa: E402
 
 MODES = (1, 2, 3, 4, 5)
 #: Groups of chains for the error of MSD curves.

@@ -81,7 +81,7 @@ from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT, kernel_density_gr
 from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 from openmm_kernelbd import units  # noqa: E402
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser  # noqa: E402
 
 #: kJ/mol/nm^2 -> mN/m: 1e3 J / N_A per 1e-18 m^2, times 1e3 mN/N.
 MN_PER_M = 1e3 / 6.02214076e23 / 1e-18 * 1e3

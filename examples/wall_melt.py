@@ -63,7 +63,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser  # noqa: E402
 
 FULL = dict(nc=32, lateral_rc=4.0, melt_rc=6.0, runs=((0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (0.1, 0.0), (0.3, 0.0)),
             dt_fraction=0.25, equilibration_ps=2.0e4, production_ps=1.2e5, sample_ps=200.0, bin_nm=0.1)

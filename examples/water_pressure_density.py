@@ -26,7 +26,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel, units  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.workflows.measure import measure_run, sample_pressure  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import arguments_text, script_parser
+from openmm_kernelbd.scripting import arguments_text, script_parser  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from water_table2 import KG_M3, PRESSURE, water_model  # noqa: E402

@@ -27,7 +27,7 @@ from openmm_kernelbd.workflows.calibration import calibrate  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.scenes import TABLE_2  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser  # noqa: E402
 
 KG_M3 = unit.kilogram / unit.meter**3
 PRESSURE = 1 * unit.atmosphere

@@ -71,5 +71,7 @@ def test_chi_critical_timestep_quick(tmp_path):
     assert [r["chi"] for r in rows] == [0.0, 64.0]
     # chi = 64 at kt_r = 1/32 doubles the density-mode stiffness bound and more.
     assert rows[1]["estimate_over_chi0"] < 0.5
-    assert all(r["stable_ps"] < r["unstable_ps"] for r in rows)
+    # The chi runs blow up at a step where the chi-free fluid is stable (below 0.8 of its
+    # estimate: test_stability's quiet guard): without the chi force in them, they would not.
+    assert rows[1]["unstable_ps"] < 0.8 * rows[0]["estimate_ps"]
     assert (tmp_path / "chi_stability.md").exists()
