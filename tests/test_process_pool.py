@@ -13,8 +13,8 @@ import os
 import re
 from pathlib import Path
 
+import numba
 import numpy as np
-import openmm
 import openmm.unit as u
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
@@ -32,9 +32,10 @@ def test_a_pool_made_after_threaded_forces_ran_spawns_and_its_workers_run():
     scene = hdpe_melt(32)
     model = KernelBDModel(scene.fluid, n_neighbors=32)
     dynamics = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
+    threads = str(min(2, numba.config.NUMBA_NUM_THREADS))  # two where numba may use two
     for backend in ("numba", "customgb"):  # numba's threads, then OpenMM CPU's thread pool
         simulation = model.create_simulation(300, dynamics, seed=1, platform="CPU", backend=backend,
-                                             platform_properties={"Threads": "2"})
+                                             platform_properties={"Threads": threads})
         simulation.step(2)
         assert np.isfinite(simulation.context.getState(getEnergy=True).getPotentialEnergy()._value)
     with process_pool(max_workers=1) as pool:
