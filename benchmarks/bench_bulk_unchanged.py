@@ -18,13 +18,14 @@ lock:
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from openmm_kernelbd.scripting import script_parser
 
 HERE = Path(__file__).resolve().parent.parent
 
@@ -56,11 +57,10 @@ def measure(tree: Path, steps: int) -> float:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, quick=None)
     parser.add_argument("--baseline", type=Path, required=True, help="source tree of the baseline (its openmm_kernelbd/)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     sys.path.insert(0, str(HERE))
     from openmm_kernelbd.provenance import describe_machine

@@ -23,14 +23,10 @@ term at a fraction of kappa* = rc^2/(kappa_r nr^2)):
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
-import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
@@ -45,9 +41,10 @@ from openmm_kernelbd.kernels import cutoff_from_neighbors
 from openmm_kernelbd.stability.onset import amplification, band_power, band_wavevectors, density_modes
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.running.runner import run
-from openmm_kernelbd.workflows.scan import run_scan
+from openmm_kernelbd.workflows.scan import process_pool, run_scan
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import TimestepWarning, critical_timestep
+from openmm_kernelbd.scripting import arguments_text, script_parser
 
 #: Particles per trial: at least this many, and enough for a box of 2.6 rc.
 MIN_PARTICLES = 1000
@@ -196,7 +193,7 @@ def table1(args, argv_text) -> None:
               for nm in (32, 128, 512) for kt in (0.1, 1.0, 10.0) for nc in (32, 64, 128)]
     if args.quick:
         points = points[:1]
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(table1_point, points, args.out / "table1_scan.jsonl", executor=executor)
     lines = ["# Table 1 cells at 1.2x the linear-stability estimate: does the guard fire within 2000 steps?", "",
              f"Command: `nice -n 19 python examples/critical_timestep.py {argv_text}`  ",
@@ -244,7 +241,7 @@ def far(args, argv_text) -> None:
             for r in map(json.loads, (args.out / "scan.jsonl").read_text().splitlines()) if "result" in r]
     if args.quick:
         grid = grid[:1]
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(far_point, grid, args.out / "far_scan.jsonl", executor=executor)
     names = ["stable", "unstable"] + [f"{f:g}x" for f in FAR_FRACTIONS]
     lines = ["# The guard far past the onset, and at the committed brackets", "",
@@ -275,16 +272,14 @@ def label(point) -> str:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = script_parser(__doc__, out="docs/critical_timestep", quick="one grid point, 600 steps, a 10 %% bracket")
     parser.add_argument("--steps", type=int, default=2000, help="steps per detector trial")
     parser.add_argument("--reference-steps", type=int, default=4000)
     parser.add_argument("--width", type=float, default=0.02, help="relative width of the detector's bracket")
-    parser.add_argument("--out", type=Path, default=Path("docs/critical_timestep"))
-    parser.add_argument("--quick", action="store_true", help="one grid point, 600 steps, a 10 %% bracket")
     parser.add_argument("--table1", action="store_true", help="instead: every Table 1 cell at 1.2x the estimate (table1.md)")
     parser.add_argument("--far", action="store_true", help="instead: the guard at the committed brackets and at 2-10x (far.md)")
     args = parser.parse_args(argv)
-    argv_text = " ".join(list(argv) if argv is not None else sys.argv[1:])
+    argv_text = arguments_text(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.table1:
         table1(args, argv_text)
@@ -298,7 +293,7 @@ def main(argv=None) -> None:
     points = [{"nm": nm, "kt_rm": kt, "nc": nc, "integrator": integrator, "npt": npt, "sg": sg, "steps": args.steps,
                "reference_steps": args.reference_steps, "width": args.width} for nm, kt, nc, integrator, npt, sg in grid]
     args.out.mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(max_workers=1) as executor:
+    with process_pool(max_workers=1) as executor:
         records = run_scan(measure_point, points, args.out / "scan.jsonl", executor=executor)
     rows = [{**record["point"], **record["result"]} for record in records if "result" in record]
     write_tables(rows, args, argv_text)

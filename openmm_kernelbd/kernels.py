@@ -1,12 +1,12 @@
 """Weighting kernels w(r) that turn particle positions into a density.
 
 A kernel here is a polynomial in ``x = r/rc`` on ``0 <= x < 1`` and zero beyond,
-normalised so that its integral over 3D space is 1 (MODEL.md eq 24). The
+normalised so that its integral over 3D space is 1 (docs/theory.md eq 2.1). The
 polynomial coefficients are the single definition from which both the numpy
 functions (value, first and second derivative) and the OpenMM expression are
 generated, so the two cannot drift apart.
 
-Lucy's kernel (MODEL.md eq 69)::
+Lucy's kernel (docs/theory.md eq 2.2)::
 
     w(r) = 105/(16 pi rc^3) (1 + 3 r/rc) (1 - r/rc)^3
          = 105/(16 pi rc^3) (1 - 6 x^2 + 8 x^3 - 3 x^4)
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -93,3 +94,26 @@ class PolynomialKernel:
 
 #: Lucy's kernel (1 + 3x)(1 - x)^3 = 1 - 6x^2 + 8x^3 - 3x^4, A = 105/(16 pi).
 LUCY = PolynomialKernel("lucy", (1.0, 0.0, -6.0, 8.0, -3.0))
+
+
+def kernel_transform(kernel: PolynomialKernel, q) -> np.ndarray:
+    """The 3D Fourier transform ``w^(q)`` of a normalised kernel at ``q = k rc`` (1 at q = 0).
+
+    ``w^(q) = int_0^1 4 pi A x^2 p(x) sin(q x)/(q x) dx`` at rc = 1 (A the
+    normalisation, p the polynomial), by 200-point Gauss-Legendre quadrature,
+    exact to round-off for a polynomial times a smooth sinc at q <~ 30.
+    """
+    x, weights = np.polynomial.legendre.leggauss(200)
+    x, weights = 0.5 * (x + 1.0), 0.5 * weights
+    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
+    return (np.sinc(np.outer(np.atleast_1d(np.asarray(q, dtype=float)), x) / math.pi) * radial) @ weights
+
+
+#: The grid of ``transform_grid``: q = k rc from (almost) 0 to 30 in steps of 1e-3.
+TRANSFORM_GRID = np.linspace(1e-6, 30.0, 30001)
+
+
+@lru_cache(maxsize=None)
+def transform_grid(kernel: PolynomialKernel) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, w^(q))`` on ``TRANSFORM_GRID``, cached: where maxima over q are read (stiffness, stiff band)."""
+    return TRANSFORM_GRID, kernel_transform(kernel, TRANSFORM_GRID)

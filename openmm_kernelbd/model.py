@@ -19,7 +19,7 @@ import openmm.unit as u
 
 from . import box as boxes
 from . import chains, forces, units
-from .eos import Helfand, _positive
+from .eos import Helfand
 from .fluid import Fluid
 from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
@@ -30,7 +30,7 @@ from .terms import Build, Term, check_needs, species_per_particle
 
 @dataclass(frozen=True)
 class BrownianDynamics:
-    """Settings of a Brownian (position Langevin) run, MODEL.md eq 30.
+    """Settings of a Brownian (position Langevin) run, docs/theory.md eq 6.1.
 
     Parameters
     ----------
@@ -113,7 +113,7 @@ class KernelBDModel:
         ``model.terms`` holds them all. The model's attribute of a keyword
         (``model.chi``) reads the value it was given.
     square_gradient : Quantity [energy * length^5], optional
-        kappa_SG of the square-gradient term (MODEL.md eq 3), added to every
+        kappa_SG of the square-gradient term (docs/theory.md eq 9.1), added to every
         System as its own force (``forces.square_gradient``, numba) when given;
         None (the default) leaves it out. Per molecule (J m^5) or molar
         (kJ/mol nm^5).
@@ -212,7 +212,7 @@ class KernelBDModel:
         for name, value in (("compressibility", compressibility), ("timestep_over_friction", timestep_over_friction), ("friction", friction)):
             if u.is_quantity(value):
                 raise TypeError(f"{name} is a reduced (dimensionless) number, not a Quantity")
-            _positive(value, f"the reduced {name}")
+            units.positive(value, name, what=f"the reduced {name}")
         kt = units.R_KJ * mapping.temperature
         eos = Helfand(
             density=units.as_mass_density(mapping.mass * mapping.number_density),

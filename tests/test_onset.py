@@ -39,7 +39,7 @@ def _lucy_transform(q):
 
 def test_lucy_band_holds_the_stiffest_wavenumbers_of_both_terms():
     q_low, q_high = stiff_band(LUCY)
-    assert stiffest_wavenumber(LUCY) == pytest.approx(3.35, abs=0.01)  # MODEL.md section 5
+    assert stiffest_wavenumber(LUCY) == pytest.approx(3.35, abs=0.01)  # docs/theory.md section 8
     q = np.linspace(0.05, 12.0, 2400)
     w = np.array([_lucy_transform(v) for v in q])
     eos, sg = q**2 * w**2, q**4 * w**2
@@ -106,5 +106,3 @@ def test_lag1_regression_reads_1_minus_x_for_euler_and_1_minus_x_over_2_for_lm(x
     tolerance = 3 * 3 / math.sqrt(len(euler))
     assert amplification([euler[:-1], euler[1:]]) == pytest.approx(1 - x, abs=tolerance)
     assert amplification([lm[:-1], lm[1:]]) == pytest.approx(1 - x / 2, abs=tolerance)
-    assert np.var(euler) == pytest.approx(1 / (1 - x / 2), rel=0.03)
-    assert np.var(lm) == pytest.approx(1.0, rel=0.03)

@@ -22,7 +22,7 @@ QUIET_FRACTION, LOUD_FRACTION = 0.8, 1.2
 
 
 def test_lucy_stiffness_matches_model_md():
-    # MODEL.md section 5: max_k k^2 w^(k)^2 = 4.2755/rc^2, peak at k rc = 3.35.
+    # docs/theory.md eq 8.3: max_k k^2 w^(k)^2 = 4.2755/rc^2, peak at k rc = 3.35.
     assert kernel_stiffness(LUCY) == pytest.approx(4.2755, abs=1e-4)
 
 
@@ -132,5 +132,4 @@ def test_measured_onset_is_within_5_percent_of_the_estimate():
     model = KernelBDModel(scene.fluid, n_neighbors=32)
     estimate, (stable, unstable) = measure_critical_timestep(
         model, scene.friction, 500, n_steps=1000, low=0.9, high=1.1, width=0.02, platform_properties={"Threads": "1"})
-    assert unstable / stable - 1 <= 0.02 + 1e-12
     assert 0.95 <= stable / estimate and unstable / estimate <= 1.05

@@ -11,7 +11,7 @@ about ``m = Cw (n + w(0))`` (the mean of n_i in an ideal gas), the energy's quad
     beta_k = 2 N A_k / kT = (n/kT) (2 f'(m) Cw w^_k + f''(m) n Cw^2 w^_k^2),
 
 w^ the kernel's Fourier transform. Only the EoS curvature is kept here,
-``beta_k = Cw^2 w^_k^2 n (1/(kappa_ex n^2) + kappa_SG k^2) / kT`` (the stiffness of MODEL.md section 5,
+``beta_k = Cw^2 w^_k^2 n (1/(kappa_ex n^2) + kappa_SG k^2) / kT`` (the stiffness of docs/theory.md section 8,
 ``x_k = c_k beta_k`` reaching 2 at the linear-stability estimate): the first
 term, a soft pair repulsion ``2 f'(m) Cw w(r)`` from the self term's density
 offset, makes beta negative where w^ < 0 and, taken alone at small kt_r,
@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import box as boxes
-from .onset import kernel_transform
+from ..kernels import transform_grid
 
 #: Wave numbers summed, q = k rc up to this (w^ has fallen to ~1e-4 of w^(0)).
 Q_MAX = 14.0
@@ -89,7 +89,7 @@ def mode_stiffness(model, number_density: float, box_lengths) -> tuple[np.ndarra
     axes = [2.0 * math.pi * np.arange(-r, r + 1) / length for r, length in zip(reach, edges)]
     k2 = sum(np.meshgrid(*(a**2 for a in axes), indexing="ij")).ravel()
     k2 = k2[(k2 > 0) & (k2 * model.rc**2 <= Q_MAX**2)]
-    q_grid, w_grid = kernel_transform(model.kernel)
+    q_grid, w_grid = transform_grid(model.kernel)
     w = np.interp(np.sqrt(k2) * model.rc, q_grid, w_grid)
     fluid = model.fluid
     inverse_kappa = float(fluid.eos.excess_inverse_compressibility(fluid.mass * number_density, fluid.kelvin))

@@ -4,7 +4,7 @@ Pure functions of the model; nothing here runs a simulation. The run-time
 guard is ``stability.guard.StabilityGuard``; measuring the critical step by
 bisection is a workflow, ``workflows.critical_step``.
 
-The estimate is the linear-stability bound derived in MODEL.md section 5 (not
+The estimate is the linear-stability bound derived in docs/theory.md section 8 (not
 the paper's lost fit): the stiffest density mode of wave number k has
 per-particle stiffness ``K = k^2 w^(k)^2 / (kappa_ex n)``, so Euler is stable for
 ``dt < 2 zeta kappa_ex(n) n rc^2 / max_q q^2 w^(q)^2`` (q = k rc), which for
@@ -41,8 +41,7 @@ import numpy as np
 import openmm.unit as u
 
 from .. import units
-from ..kernels import PolynomialKernel
-from .onset import kernel_transform
+from ..kernels import PolynomialKernel, transform_grid
 
 
 @lru_cache(maxsize=None)
@@ -56,7 +55,7 @@ def kernel_stiffness(kernel: PolynomialKernel, gradient_ratio: float = 0.0, chi_
     chi term's bound over the EoS's, ``|chi| kT Cw kappa_ex n^2 / (2 n_r)``
     (module docstring).
     """
-    q, transform = kernel_transform(kernel)
+    q, transform = transform_grid(kernel)
     return float(np.max(q**2 * (transform**2 * (1.0 + gradient_ratio * q**2) + chi_ratio * np.abs(transform))))
 
 

@@ -139,7 +139,7 @@ class StabilityGuard:
         raise SimulationBlowUp(
             f"blow-up detected at step {step}: {cause}. Time step {self.dynamics.dt:.4g} ps; the "
             f"linear-stability estimate of the largest stable step is {estimate_text} "
-            f"(MODEL.md section 5). {advice}"
+            f"(docs/theory.md section 8). {advice}"
         )
 
     def _state_point(self) -> str:

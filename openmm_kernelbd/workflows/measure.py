@@ -1,7 +1,7 @@
 """Measure a scene: run it, then compare with the exact EoS and Einstein values.
 
 ``measure_run`` runs one simulation with a ``KernelStateReporter`` CSV and an
-unwrapped DCD (with ``topology.pdb`` beside it) in a folder, then reads them back (MODEL.md section 6):
+unwrapped DCD (with ``topology.pdb`` beside it) in a folder, then reads them back (docs/theory.md section 11):
 
 - density: box number density N/V, equilibration cut, block error, against
   n_eos (NPT: the EoS density at the pressure; NVT: the box density);
@@ -32,6 +32,7 @@ import openmm.unit as u
 from tqdm.auto import tqdm
 
 from .. import analysis, units
+from ..kernels import kernel_transform
 from ..analysis import Estimate
 from ..analysis.statistics import MIN_SERIES_LENGTH
 from ..forces.customgb import CW
@@ -532,14 +533,6 @@ def measure_compressibility(model, dynamics, n_particles: int, steps: int, *, se
     meets the target, CPU seconds).
     """
     return nvt_pressure_slope(model, dynamics, n_particles, steps, seed=seed, number_density=number_density, **options).ratio
-
-
-def kernel_transform(kernel, q) -> np.ndarray:
-    """The 3D Fourier transform w^(q) of a normalised kernel at q = k rc (1 at q = 0)."""
-    x, weights = np.polynomial.legendre.leggauss(200)
-    x, weights = 0.5 * (x + 1.0), 0.5 * weights
-    radial = 4.0 * math.pi * kernel.normalization * x**2 * np.polynomial.Polynomial(kernel.coefficients)(x)
-    return (np.sinc(np.outer(np.atleast_1d(q), x) / math.pi) * radial) @ weights
 
 
 @dataclasses.dataclass(frozen=True)
