@@ -363,7 +363,7 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
             break
         slope = nvt_pressure_slope(candidate, dynamics, n_particles, steps, seed=seed + iteration, platform=platform,
                                    platform_properties=platform_properties, backend="auto", progress=progress)
-        point = JointPoint(cw, kappa_parameter, slope.equilibrium_density, slope.compressibility, dt_ratio, slope.cpu_seconds)
+        point = JointPoint(cw, kappa_parameter, slope.equilibrium_density, slope.equilibrium_compressibility, dt_ratio, slope.cpu_seconds)
         history.append(point)
         raw.append((cw, kappa_parameter, point.density.value, point.compressibility.value))
         calibrated_model = candidate

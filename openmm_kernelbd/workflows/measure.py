@@ -31,6 +31,7 @@ from .. import analysis
 
 from .. import units
 from ..analysis import Estimate
+from ..analysis.pressure_line import PressureCurve
 from ..running.checkpoint import resume as resume_from
 from ..stability.guard import SimulationBlowUp, StabilityGuard
 from ..pressure import pressure_by_volume_scaling, virial_pressure
@@ -108,8 +109,8 @@ def measure_run(
     """Run ``n_steps`` and measure; files go to ``out_dir`` (state.csv, trajectory.dcd, summary.png).
 
     With ``compressibility_steps`` > 0 the compressibility is also measured by
-    ``nvt_pressure_slope`` at the run's measured density (two NVT runs of that
-    many steps each, from the EoS box; no density search needed).
+    ``nvt_pressure_slope`` at the run's measured density (three NVT runs of that
+    many steps each, five where P(n) bends, from the EoS box; no density search needed).
 
     A ready ``simulation`` may be passed (for a live Context, e.g. after a Cw
     change); otherwise one is created from ``model`` and ``dynamics`` in a box
@@ -248,12 +249,23 @@ def sample_pressure(simulation, model, dynamics, n_steps: int, *, sample_interva
     return analysis.block_average(samples[analysis.detect_equilibration(samples):]), samples
 
 
-#: Relative density step of the NVT pressure slope: the runs are at n (1 -+ delta).
-#: The chord slope differs from dP/dn by P'''(n) (n delta)^2 / 6. That vanishes for the
-#: Helfand EoS itself but not for the kernel fluid: on the Table 1 melt at Nc = 128,
-#: delta = 5 % gives kappa 4 % above delta = 2 % (docs/compressibility), so the bias is
-#: about 0.8 % at 2 % and 0.2 % at 1 %, below the statistical error aimed at.
+#: Relative density step of the NVT pressure curve: the runs are at n (1 - delta), n and
+#: n (1 + delta). The quadratic through them takes out P''; what is left is the cubic term,
+#: which moves the slope at n by P'''(n) (n delta)^2 / 6 and the root by a fraction of that
+#: times (n* - n)/(n delta). On the Table 1 melt at Nc = 128, delta = 5 % gives kappa 4 %
+#: above delta = 2 % (docs/compressibility), so about 0.8 % at 2 % and 0.2 % at 1 %.
 SLOPE_DELTA = 0.01
+#: The starting delta is shrunk when the curvature term (the middle pressure's distance from
+#: the chord, -P'' (n delta)^2 / 2) exceeds this many of its standard errors: a curve bent
+#: that much near a spinodal (W100t at Nc = 64: 32 bar against 1.5) has a large cubic term
+#: too. Three, not one: a needless shrink costs two more runs and a 2-4x larger kappa error,
+#: so noise alone should trigger it rarely (0.3 % of runs).
+CURVATURE_SIGMAS = 3.0
+#: A shrink aims the curvature term at one standard error (it scales as delta^2), but never
+#: cuts delta below this fraction in one step (the slope's error grows as 1/delta).
+MIN_DELTA_FACTOR = 0.25
+#: At most this many shrinks; each reruns the two outer densities.
+MAX_DELTA_SHRINKS = 2
 #: Steps between pressure samples: a sample costs two energy evaluations.
 SLOPE_SAMPLE_INTERVAL = 10
 #: Steps between stability checks during the slope runs.
@@ -262,6 +274,11 @@ SLOPE_GUARD_INTERVAL = 500
 #: round-off ~1e-6 of it even with the single-precision CustomGBForce on CPU (1e-5 there
 #: gives 1e-4; measured against the virial).
 PRESSURE_RELATIVE_STEP = 1e-4
+#: When the quadratic's root lies outside the three densities, the runs are repeated
+#: around a Newton step from its nearer end (moving at most this many delta), at most
+#: MAX_RECENTRES times.
+MAX_RECENTRE_DELTAS = 3.0
+MAX_RECENTRES = 2
 #: Most secant steps of the search for the equilibrium density.
 MAX_SECANT_STEPS = 4
 #: The run that finds the equilibrium density is this fraction of ``steps``.
@@ -270,9 +287,11 @@ ROOT_RUN_FRACTION = 0.25
 
 @dataclasses.dataclass(frozen=True)
 class PressureSlope:
-    """The NVT pressure at densities around ``number_density`` and what follows from it.
+    """The NVT pressure at n (1 - delta), n, n (1 + delta) around ``number_density`` = n,
+    and what the quadratic through them (``analysis.pressure_line.PressureCurve``) gives.
 
     Densities in nm^-3, pressures in kJ/mol/nm^3, compressibilities in nm^3 mol/kJ.
+    ``first_pass`` holds the wider curve when delta was shrunk (``nvt_pressure_slope``).
     """
 
     number_density: float
@@ -281,23 +300,33 @@ class PressureSlope:
     kappa_eos: float
     target_pressure: float | None
     cpu_seconds: float
-    diffusion: Estimate | None = None  # nm^2/ps, mean of the two runs' MSD fits (diffusion_frames > 0)
+    diffusion: Estimate | None = None  # nm^2/ps, mean of the three runs' MSD fits (diffusion_frames > 0)
+    first_pass: PressureCurve | None = None
+
+    @property
+    def curve(self) -> PressureCurve:
+        return PressureCurve(tuple(self.densities), tuple(self.pressures))
+
+    @property
+    def delta(self) -> float:
+        return (self.densities[-1] - self.densities[0]) / (2.0 * self.number_density)
+
+    @property
+    def curvature_term(self) -> Estimate:
+        """The middle pressure minus the chord through the outer two [kJ/mol/nm^3]."""
+        return self.curve.curvature_term
 
     @property
     def slope(self) -> Estimate:
-        """dP/dn by the central (chord) difference of the two outer runs."""
-        low, high = self.pressures[0], self.pressures[-1]
-        dn = self.densities[-1] - self.densities[0]
-        return Estimate((high.value - low.value) / dn, math.hypot(high.error, low.error) / dn)
+        """dP/dn at ``number_density`` (equal to the chord of the outer runs)."""
+        return self.curve.slope(self.number_density)
 
     @property
     def compressibility(self) -> Estimate:
-        """kappa_sim = 1/(n dP/dn), isothermal, ideal part included."""
-        slope = self.slope
-        kappa = 1.0 / (self.number_density * slope.value)
-        # A slope measured below zero (unresolved, or a mechanically unstable fluid) gives a
-        # negative kappa: report it as measured, with a positive error.
-        return Estimate(kappa, abs(kappa) * slope.error / abs(slope.value))
+        """kappa_sim = 1/(n dP/dn) at ``number_density``, isothermal, ideal part included.
+        A slope measured below zero (unresolved, or a mechanically unstable fluid) gives a
+        negative kappa, reported as measured with a positive error."""
+        return self.curve.compressibility(self.number_density)
 
     @property
     def ratio(self) -> Estimate:
@@ -306,14 +335,18 @@ class PressureSlope:
 
     @property
     def equilibrium_density(self) -> Estimate | None:
-        """Where the straight line through the outer pressures meets the target pressure."""
-        if self.target_pressure is None:
-            return None
-        slope = self.slope.value
-        mean_p = 0.5 * (self.pressures[0].value + self.pressures[-1].value)
-        mean_err = 0.5 * math.hypot(self.pressures[0].error, self.pressures[-1].error)
-        centre = 0.5 * (self.densities[0] + self.densities[-1])
-        return Estimate(centre - (mean_p - self.target_pressure) / slope, mean_err / abs(slope))
+        """Where the quadratic meets the target pressure on its stable branch (None in NVT)."""
+        return None if self.target_pressure is None else self.curve.root(self.target_pressure)
+
+    @property
+    def equilibrium_compressibility(self) -> Estimate | None:
+        """kappa_sim at ``equilibrium_density``, from the quadratic's slope there."""
+        return None if self.target_pressure is None else self.curve.compressibility_at_root(self.target_pressure)
+
+    @property
+    def chord_equilibrium_density(self) -> Estimate | None:
+        """The two-point root (straight line through the outer runs) used before issue 23."""
+        return None if self.target_pressure is None else self.curve.chord_root(self.target_pressure)
 
 
 class _PressureSampler:
@@ -366,15 +399,21 @@ class _PressureSampler:
 
 def nvt_pressure_slope(
     model, dynamics, n_particles: int, steps: int, *, seed: int = 1, number_density=None,
-    delta: float = SLOPE_DELTA, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
+    delta: float = SLOPE_DELTA, adapt_delta: bool = True, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
     platform: str = "CPU", platform_properties: dict | None = None, backend: str = "auto", progress: bool = False,
     diffusion_frames: int = 0,
 ) -> PressureSlope:
-    """NVT pressures at ``n (1 - delta)`` and ``n (1 + delta)``, ``steps`` each (see ``measure_compressibility``).
+    """NVT pressures at ``n``, ``n (1 - delta)`` and ``n (1 + delta)``, ``steps`` each (see ``measure_compressibility``).
 
-    With ``diffusion_frames`` > 0 each of the two runs also keeps that many
-    unwrapped frames and ``diffusion`` is the mean of their MSD fits
-    (``analysis.self_diffusion``): D at the centre density to first order in delta.
+    With ``adapt_delta`` (the default), when the curvature term of the three
+    pressures exceeds ``CURVATURE_SIGMAS`` of its error, delta is shrunk (by
+    sqrt(error/term), at least to ``MIN_DELTA_FACTOR`` of itself, at most
+    ``MAX_DELTA_SHRINKS`` times) and the two outer runs are repeated; the
+    middle run is kept and the wider curve is returned as ``first_pass``.
+
+    With ``diffusion_frames`` > 0 each run also keeps that many unwrapped
+    frames and ``diffusion`` is the mean of the three runs' MSD fits
+    (``analysis.self_diffusion``): D at the middle density to first order in delta.
     """
     import time
 
@@ -397,11 +436,20 @@ def nvt_pressure_slope(
     if number_density is None and target is not None:
         root_steps = max(40 * sample_interval, int(ROOT_RUN_FRACTION * steps) // (2 * sample_interval) * 2 * sample_interval)
     sampler = _PressureSampler(model, dynamics, n_particles, centre, seed, platform, platform_properties, backend, sample_interval)
-    with tqdm(total=root_steps + 2 * steps, desc="compressibility", unit="step", disable=not progress, mininterval=1.0) as bar:
+    every = max(1, steps // sample_interval // diffusion_frames) if diffusion_frames else 0
+
+    def measure_at(n, bar):
+        sampler.set_density(n)
+        frames = [] if diffusion_frames else None
+        pressure = sampler.pressure(steps, bar, frames=frames, frame_every=every)
+        diffusion = analysis.self_diffusion(np.asarray(frames), every * sample_interval * dynamics.dt) if frames is not None else None
+        return pressure, diffusion
+
+    with tqdm(total=root_steps + 3 * steps, desc="compressibility", unit="step", disable=not progress, mininterval=1.0) as bar:
         if root_steps:
             # A Newton step from the EoS density with the EoS slope, then a secant step
             # with the measured one: the kernel fluid's slope and density differ from the
-            # EoS by tens of percent at small Nc, and its P(n) is nearly linear.
+            # EoS by tens of percent at small Nc.
             # Secant steps repeat (at most MAX_SECANT_STEPS) while they move the density by
             # more than delta/2: far from the EoS (Nc = 32) P(n) bends over the first step.
             p_previous = sampler.pressure(root_steps // 2, bar, quiet=True).value
@@ -413,22 +461,36 @@ def nvt_pressure_slope(
                 previous, p_previous, centre = centre, p, centre + step
                 if abs(step) < 0.5 * delta * centre:
                     break
-        densities = (centre * (1.0 - delta), centre * (1.0 + delta))
-        pressures, diffusions = [], []
-        every = max(1, steps // sample_interval // diffusion_frames) if diffusion_frames else 0
-        for n in densities:
-            sampler.set_density(n)
-            frames = [] if diffusion_frames else None
-            pressures.append(sampler.pressure(steps, bar, frames=frames, frame_every=every))
-            if frames is not None:
-                diffusions.append(analysis.self_diffusion(np.asarray(frames), every * sample_interval * dynamics.dt))
+        for attempt in range(MAX_RECENTRES + 1):
+            middle = measure_at(centre, bar)  # from the last configuration: the shortest jump
+            outer = [measure_at(centre * (1.0 - delta), bar), measure_at(centre * (1.0 + delta), bar)]
+            first_pass = None
+            for _ in range(MAX_DELTA_SHRINKS if adapt_delta else 0):
+                curve = PressureCurve((centre * (1.0 - delta), centre, centre * (1.0 + delta)), (outer[0][0], middle[0], outer[1][0]))
+                term = curve.curvature_term
+                if not abs(term.value) > CURVATURE_SIGMAS * term.error:
+                    break
+                first_pass = first_pass or curve
+                delta *= max(MIN_DELTA_FACTOR, math.sqrt(term.error / abs(term.value)))
+                bar.total += 2 * steps
+                outer = [measure_at(centre * (1.0 - delta), bar), measure_at(centre * (1.0 + delta), bar)]
+            curve = PressureCurve((centre * (1.0 - delta), centre, centre * (1.0 + delta)), (outer[0][0], middle[0], outer[1][0]))
+            moved = None if root_steps == 0 or attempt == MAX_RECENTRES else curve.recentred(target, MAX_RECENTRE_DELTAS * delta)
+            if moved is None:
+                break
+            # The root lies outside the three densities (a short or noisy search): a bent curve
+            # must not be extrapolated, so measure again around a Newton step from its end.
+            centre = moved
+            bar.total += 3 * steps
+    runs = (outer[0], middle, outer[1])
     diffusion = None
-    if diffusions:
-        diffusion = Estimate(0.5 * (diffusions[0].value + diffusions[1].value), 0.5 * math.hypot(diffusions[0].error, diffusions[1].error))
+    if diffusion_frames:
+        values = [d for _, d in runs]
+        diffusion = Estimate(sum(d.value for d in values) / 3.0, math.sqrt(sum(d.error**2 for d in values)) / 3.0)
     return PressureSlope(
-        number_density=centre, densities=densities, pressures=tuple(pressures),
-        kappa_eos=1.0 / float(fluid.inverse_compressibility(centre)), target_pressure=target,
-        cpu_seconds=time.process_time() - start_clock, diffusion=diffusion,
+        number_density=centre, densities=(centre * (1.0 - delta), centre, centre * (1.0 + delta)),
+        pressures=tuple(p for p, _ in runs), kappa_eos=1.0 / float(fluid.inverse_compressibility(centre)),
+        target_pressure=target, cpu_seconds=time.process_time() - start_clock, diffusion=diffusion, first_pass=first_pass,
     )
 
 
@@ -443,18 +505,20 @@ def measure_compressibility(model, dynamics, n_particles: int, steps: int, *, se
     until one moves it by less than delta/2 (usually one; the reference
     density when the dynamics are NVT).
 
-    Two NVT runs of ``steps`` each at ``n (1 -+ delta)`` (``delta`` 1 %) sample
-    the pressure ``N kT/V - dE/dV`` (``pressure.pressure_by_volume_scaling``;
-    under Brownian dynamics the kinetic pressure is ``N kT/V`` exactly) every
-    10 steps; each run's mean and error come from the equilibration cut and a
-    block average with blocks of 4 statistical inefficiencies, and the errors
-    are propagated to the slope. The second run starts from the first one's
-    last configuration, rescaled.
+    Three NVT runs of ``steps`` each, at ``n``, ``n (1 - delta)`` and
+    ``n (1 + delta)`` (``delta`` 1 %, shrunk where P(n) bends, see
+    ``nvt_pressure_slope``), sample the pressure ``N kT/V - dE/dV``
+    (``pressure.pressure_by_volume_scaling``; under Brownian dynamics the kinetic
+    pressure is ``N kT/V`` exactly) every 10 steps; each run's mean and error come
+    from the equilibration cut and a block average with blocks of 4 statistical
+    inefficiencies. The slope at ``n`` is that of the quadratic through the three
+    (the chord of the outer two), its error propagated. Each run starts from the
+    previous one's last configuration, rescaled.
 
-    ``options`` go to ``nvt_pressure_slope`` (delta, sample_interval, platform,
-    platform_properties, backend, progress), which returns the details
-    (pressures, densities, the equilibrium density where the pressure line
-    meets the target, CPU seconds).
+    ``options`` go to ``nvt_pressure_slope`` (delta, adapt_delta, sample_interval,
+    platform, platform_properties, backend, progress), which returns the details
+    (pressures, densities, the equilibrium density where the quadratic meets the
+    target and kappa there, CPU seconds).
     """
     return nvt_pressure_slope(model, dynamics, n_particles, steps, seed=seed, number_density=number_density, **options).ratio
 
