@@ -33,9 +33,12 @@ def test_repeated_seeds_scatter_as_the_error_says():
     model, dynamics = cheap_case()
     # The inverse ratio (a bulk modulus) is linear in the two mean pressures, so its
     # seed-to-seed scatter is Gaussian to the order the error propagation assumes.
+    # At a fixed density (no search) and a fixed delta, so that every seed measures the same slope.
+    centre = model.fluid.reference_number_density * u.nanometer**-3
     values, errors = [], []
     for seed in range(1, N_SEEDS + 1):
-        ratio = measure_compressibility(model, dynamics, N_PARTICLES, STEPS, seed=seed, sample_interval=DENSE_INTERVAL, platform_properties={"Threads": "1"})
+        ratio = measure_compressibility(model, dynamics, N_PARTICLES, STEPS, seed=seed, number_density=centre, adapt_delta=False,
+                                        sample_interval=DENSE_INTERVAL, platform_properties={"Threads": "1"})
         values.append(1.0 / ratio.value)
         errors.append(ratio.error / ratio.value**2)
     values, weights = np.array(values), 1.0 / np.array(errors) ** 2
@@ -75,15 +78,22 @@ def test_bad_arguments_raise():
 def test_estimate_propagation():
     from openmm_kernelbd.workflows.measure import PressureSlope
 
-    slope = PressureSlope(1.0, (0.98, 1.02), (Estimate(1.0, 0.03), Estimate(5.0, 0.04)), kappa_eos=0.01, target_pressure=3.0, cpu_seconds=0.0)
+    # A straight line P = 3 + 100 (n - 1) through three points: the slope, kappa and root
+    # by hand, the errors propagated from the three pressures.
+    pressures = (Estimate(1.0, 0.03), Estimate(3.0, 0.02), Estimate(5.0, 0.04))
+    slope = PressureSlope(1.0, (0.98, 1.0, 1.02), pressures, kappa_eos=0.01, target_pressure=3.0, cpu_seconds=0.0)
+    assert slope.delta == pytest.approx(0.02)
     assert slope.slope.value == pytest.approx(100.0) and slope.slope.error == pytest.approx(0.05 / 0.04)
     assert slope.compressibility.value == pytest.approx(0.01)
     assert slope.ratio.error == pytest.approx(0.05 / 0.04 / 100.0)
-    assert slope.equilibrium_density.value == pytest.approx(1.0) and slope.equilibrium_density.error == pytest.approx(0.025 / 100.0)
+    # at the middle the root's error is the middle pressure's over the slope
+    assert slope.equilibrium_density.value == pytest.approx(1.0) and slope.equilibrium_density.error == pytest.approx(0.02 / 100.0)
+    assert slope.chord_equilibrium_density.value == pytest.approx(1.0)
+    assert slope.equilibrium_compressibility.value == pytest.approx(0.01)
     assert math.isclose(slope.ratio.value, 1.0)
     # A noisy soft fluid can measure a falling pressure: a negative kappa, still with a
     # positive error (the grid's kt_rm = 0.1, Nc = 32 point raised here before).
-    falling = dataclasses.replace(slope, pressures=(Estimate(5.0, 0.04), Estimate(1.0, 0.03)))
+    falling = dataclasses.replace(slope, pressures=(Estimate(5.0, 0.04), Estimate(3.0, 0.02), Estimate(1.0, 0.03)))
     assert falling.compressibility.value == pytest.approx(-0.01)
     assert falling.compressibility.error == pytest.approx(0.01 * (0.05 / 0.04) / 100.0)
 

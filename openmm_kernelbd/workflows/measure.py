@@ -264,6 +264,8 @@ CURVATURE_SIGMAS = 3.0
 #: A shrink aims the curvature term at one standard error (it scales as delta^2), but never
 #: cuts delta below this fraction in one step (the slope's error grows as 1/delta).
 MIN_DELTA_FACTOR = 0.25
+#: A curvature term below this fraction of the pressures is round-off, not curvature.
+ROUND_OFF = 1e-9
 #: At most this many shrinks; each reruns the two outer densities.
 MAX_DELTA_SHRINKS = 2
 #: Steps between pressure samples: a sample costs two energy evaluations.
@@ -397,6 +399,19 @@ class _PressureSampler:
             return analysis.block_average(samples[analysis.detect_equilibration(samples):])
 
 
+def shrunk_delta(curve: PressureCurve, delta: float) -> float | None:
+    """The smaller delta to measure again with, or None when ``curve`` (measured at
+    ``delta``) is straight within its errors: its curvature term is at most
+    ``CURVATURE_SIGMAS`` of its standard error. The new delta brings the term (which
+    scales as delta^2) to about one standard error, cutting delta at most to
+    ``MIN_DELTA_FACTOR`` of itself."""
+    term = curve.curvature_term
+    round_off = ROUND_OFF * max(abs(p.value) for p in curve.pressures)  # noise-free pressures (an ideal gas)
+    if not abs(term.value) > max(CURVATURE_SIGMAS * term.error, round_off):
+        return None
+    return delta * max(MIN_DELTA_FACTOR, math.sqrt(term.error / abs(term.value)))
+
+
 def nvt_pressure_slope(
     model, dynamics, n_particles: int, steps: int, *, seed: int = 1, number_density=None,
     delta: float = SLOPE_DELTA, adapt_delta: bool = True, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
@@ -467,11 +482,10 @@ def nvt_pressure_slope(
             first_pass = None
             for _ in range(MAX_DELTA_SHRINKS if adapt_delta else 0):
                 curve = PressureCurve((centre * (1.0 - delta), centre, centre * (1.0 + delta)), (outer[0][0], middle[0], outer[1][0]))
-                term = curve.curvature_term
-                if not abs(term.value) > CURVATURE_SIGMAS * term.error:
+                smaller = shrunk_delta(curve, delta)
+                if smaller is None:
                     break
-                first_pass = first_pass or curve
-                delta *= max(MIN_DELTA_FACTOR, math.sqrt(term.error / abs(term.value)))
+                first_pass, delta = first_pass or curve, smaller
                 bar.total += 2 * steps
                 outer = [measure_at(centre * (1.0 - delta), bar), measure_at(centre * (1.0 + delta), bar)]
             curve = PressureCurve((centre * (1.0 - delta), centre, centre * (1.0 + delta)), (outer[0][0], middle[0], outer[1][0]))
