@@ -31,27 +31,37 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, scenes, units
+from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
 from openmm_kernelbd.workflows.measure import npt_compressibility, nvt_pressure_slope
 
-# name: (scene, Nc, N, dt/dt_crit, NVT steps per density, NPT steps)
+# name: (scene, Nc, N, dt/dt_crit, NVT steps per density, NPT steps[, particles per chain])
 CASES = {
     "W100t-nc64": ("W100t", 64, 1000, 0.3, 4000, 24000),
     "W10t-nc64": ("W10t", 64, 1000, 0.3, 4000, 24000),
     "PE-nc256-n600": ("PE", 256, 600, 0.1, 3000, 20000),
     "melt-nc128": ("hdpe", 128, 2000, 0.1, 4000, 16000),
+    # the chain melt of docs/chains (Nb = 20, PE's b, dt 0.1 of the kernel-and-springs
+    # critical step) at 50 chains, and the unbonded fluid at the same Nc and dt
+    "chains-nc64": ("hdpe", 64, 1000, 0.1, 4000, 16000, 20),
+    "fluid-nc64-chain-dt": ("hdpe", 64, 1000, 0.1, 4000, 16000, -20),
 }
 THREADS = {"Threads": "1"}
 
 
-def setup(scene_name, nc, fraction):
+def setup(scene_name, nc, fraction, chain_length=1):
+    """Model, dynamics and chain options; a negative chain_length: unbonded, at the chains' dt."""
     scene = scenes.hdpe_melt(32, 1.0) if scene_name == "hdpe" else scenes.scene(scene_name)
     model = KernelBDModel(scene.fluid, n_neighbors=nc)
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction, pressure=scene.pressure)
-    dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe), friction=scene.friction,
+    bond = None
+    if chain_length != 1:
+        bond = strand_bond_length(polyethylene_r2_per_mass(scene.fluid.temperature), scene.fluid.particle_mass)
+    dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe, bond_length=bond), friction=scene.friction,
                                 pressure=1 * unit.atmosphere, barostat_interval=10)
-    return model, dynamics
+    chains = dict(chain_length=chain_length, bond_length=bond) if chain_length > 1 else {}
+    return model, dynamics, chains
 
 
 def pair(estimate, scale):
@@ -59,17 +69,17 @@ def pair(estimate, scale):
 
 
 def run_case(name, spec, seed):
-    scene_name, nc, n, fraction, nvt_steps, npt_steps = spec
-    model, dynamics = setup(scene_name, nc, fraction)
+    scene_name, nc, n, fraction, nvt_steps, npt_steps, *chain = spec
+    model, dynamics, chains = setup(scene_name, nc, fraction, *chain)
     n_ref = model.fluid.reference_number_density
-    slope = nvt_pressure_slope(model, dynamics, n, nvt_steps, seed=seed, platform_properties=THREADS)
+    slope = nvt_pressure_slope(model, dynamics, n, nvt_steps, seed=seed, platform_properties=THREADS, **chains)
     first = slope.first_pass or slope.curve
     target = slope.target_pressure
-    npt = npt_compressibility(model, dynamics, n, npt_steps, seed=seed + 1, platform_properties=THREADS)
+    npt = npt_compressibility(model, dynamics, n, npt_steps, seed=seed + 1, platform_properties=THREADS, **chains)
     to_bar = units.as_pressure(1.0).value_in_unit(unit.bar)
     box_rc = (n / slope.equilibrium_density.value) ** (1 / 3) / model.rc
     return dict(
-        case=name, scene=scene_name, nc=nc, particles=n, dt_fraction=fraction, nvt_steps=nvt_steps, npt_steps=npt_steps, seed=seed,
+        case=name, scene=scene_name, chain_length=chains.get("chain_length", 1), nc=nc, particles=n, dt_fraction=fraction, nvt_steps=nvt_steps, npt_steps=npt_steps, seed=seed,
         box_over_rc=box_rc, delta_first=first.densities[2] / first.densities[1] - 1, delta=slope.delta,
         pressures_bar=[[p.value * to_bar, p.error * to_bar] for p in slope.pressures],
         first_pressures_bar=[[p.value * to_bar, p.error * to_bar] for p in first.pressures],

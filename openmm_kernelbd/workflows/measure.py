@@ -355,15 +355,16 @@ class _PressureSampler:
     """An NVT Simulation whose density is set by affine rescaling and whose pressure
     ``N kT/V - dE/dV`` is sampled every ``interval`` steps."""
 
-    def __init__(self, model, dynamics, n_particles, number_density, seed, platform, platform_properties, backend, interval):
+    def __init__(self, model, dynamics, n_particles, number_density, seed, platform, platform_properties, backend, interval,
+                 chain_length=1, bond_length=None):
         self.model, self.n_particles, self.interval = model, n_particles, interval
         self.dynamics = dataclasses.replace(dynamics, pressure=None)
         box = (n_particles / number_density) ** (1.0 / 3.0) * u.nanometer
         self.simulation = model.create_simulation(
             n_particles, self.dynamics, box_length=box, seed=seed, platform=platform,
-            platform_properties=platform_properties, backend=backend,
+            platform_properties=platform_properties, backend=backend, chain_length=chain_length, bond_length=bond_length,
         )
-        self.guard = StabilityGuard(model, self.dynamics, interval=max(2, interval))
+        self.guard = StabilityGuard(model, self.dynamics, interval=max(2, interval), bond_length=bond_length if chain_length > 1 else None)
 
     def set_density(self, number_density: float) -> None:
         context = self.simulation.context
@@ -416,7 +417,7 @@ def nvt_pressure_slope(
     model, dynamics, n_particles: int, steps: int, *, seed: int = 1, number_density=None,
     delta: float = SLOPE_DELTA, adapt_delta: bool = True, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
     platform: str = "CPU", platform_properties: dict | None = None, backend: str = "auto", progress: bool = False,
-    diffusion_frames: int = 0,
+    diffusion_frames: int = 0, chain_length: int = 1, bond_length=None,
 ) -> PressureSlope:
     """NVT pressures at ``n``, ``n (1 - delta)`` and ``n (1 + delta)``, ``steps`` each (see ``measure_compressibility``).
 
@@ -429,6 +430,9 @@ def nvt_pressure_slope(
     With ``diffusion_frames`` > 0 each run also keeps that many unwrapped
     frames and ``diffusion`` is the mean of the three runs' MSD fits
     (``analysis.self_diffusion``): D at the middle density to first order in delta.
+
+    ``chain_length`` and ``bond_length`` build chains, as in ``create_simulation``
+    (the pressure is then the atomic one: every position scaled, springs included).
     """
     import time
 
@@ -450,7 +454,8 @@ def nvt_pressure_slope(
     root_steps = 0
     if number_density is None and target is not None:
         root_steps = max(40 * sample_interval, int(ROOT_RUN_FRACTION * steps) // (2 * sample_interval) * 2 * sample_interval)
-    sampler = _PressureSampler(model, dynamics, n_particles, centre, seed, platform, platform_properties, backend, sample_interval)
+    sampler = _PressureSampler(model, dynamics, n_particles, centre, seed, platform, platform_properties, backend, sample_interval,
+                               chain_length, bond_length)
     every = max(1, steps // sample_interval // diffusion_frames) if diffusion_frames else 0
 
     def measure_at(n, bar):
@@ -557,7 +562,8 @@ class NptCompressibility:
 
 def npt_compressibility(model, dynamics, n_particles: int, steps: int, *, seed: int = 1, sample_interval: int = 25,
                         frame_interval: int | None = None, max_index: int = 3, platform: str = "CPU",
-                        platform_properties: dict | None = None, progress: bool = False) -> NptCompressibility:
+                        platform_properties: dict | None = None, progress: bool = False, chain_length: int = 1,
+                        bond_length=None) -> NptCompressibility:
     """kappa_sim/kappa_eos by NPT volume fluctuations and by the structure factor S(k -> 0).
 
     One NPT run of ``steps`` at ``dynamics.pressure`` from the EoS density: the
@@ -565,7 +571,9 @@ def npt_compressibility(model, dynamics, n_particles: int, steps: int, *, seed: 
     S(k) of the frames every ``frame_interval`` steps (default: 200 frames in
     the run) after the volume series' equilibration cut (``analysis.compressibility_from_structure_factor``: the
     mean-field form of the kernel model carries S(k) from the box's smallest k,
-    about 1.5/rc, to k = 0).
+    about 1.5/rc, to k = 0; it holds for unbonded particles only, so it means
+    nothing for chains, built by ``chain_length`` and ``bond_length`` as in
+    ``create_simulation``).
     """
     import time
 
@@ -574,8 +582,9 @@ def npt_compressibility(model, dynamics, n_particles: int, steps: int, *, seed: 
     if frame_interval is None:
         frame_interval = max(1, steps // 200 // sample_interval) * sample_interval
     clock = time.process_time()
-    simulation = model.create_simulation(n_particles, dynamics, seed=seed, platform=platform, platform_properties=platform_properties)
-    guard = StabilityGuard(model, dynamics, interval=SLOPE_GUARD_INTERVAL)
+    simulation = model.create_simulation(n_particles, dynamics, seed=seed, platform=platform, platform_properties=platform_properties,
+                                         chain_length=chain_length, bond_length=bond_length)
+    guard = StabilityGuard(model, dynamics, interval=SLOPE_GUARD_INTERVAL, bond_length=bond_length if chain_length > 1 else None)
     volumes, frames, boxes, frame_index = [], [], [], []
     for done in tqdm(range(0, steps, sample_interval), desc="NPT", disable=not progress, mininterval=1.0):
         run(simulation, sample_interval, guard, progress=False)
