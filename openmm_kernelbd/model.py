@@ -9,6 +9,7 @@ energies in kJ/mol, like everything OpenMM returns.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -326,6 +327,7 @@ class KernelBDModel:
         system = self.create_system(n_particles, box_length, backend=backend, threads=threads,
                                     chain_length=chain_length, bond_length=bond_length, species=species)
         edges = boxes.edges(box_length)
+        warn_small_box(self, edges)
         if dynamics.pressure is not None:
             # MonteCarloBarostat converts only bar-like units, not kJ/mol/nm^3.
             bar = units.as_pressure(units.pressure(dynamics.pressure))
@@ -352,6 +354,27 @@ class KernelBDModel:
             start = _starting_positions(positions, n_particles, edges, seed)
         simulation.context.setPositions(start)
         return simulation
+
+
+class SmallBoxWarning(UserWarning):
+    """The box is smaller, in kernel ranges, than any box whose results were checked for box-size effects."""
+
+
+#: The smallest box edge [rc] measured free of box-size effects: the Table 1 melt at Nc = 64
+#: gives the same density root (0.05 %) and kappa (5-10 %) at 2.2, 2.4, 2.8, 3.3 and 4.0 rc
+#: (docs/pressure_curvature/box_size.md); below it (down to the hard limit of 2 rc, where
+#: the cutoff reaches half the box) nothing was measured.
+SMALLEST_CHECKED_BOX = 2.2
+
+
+def warn_small_box(model, edges) -> None:
+    """Warn when the shortest box edge (nm) is below ``SMALLEST_CHECKED_BOX`` kernel ranges."""
+    shortest = float(np.min(edges))
+    if shortest < SMALLEST_CHECKED_BOX * model.rc:
+        warnings.warn(
+            f"the box edge {shortest:.4g} nm is {shortest / model.rc:.2f} rc (rc = {model.rc:.4g} nm), below "
+            f"{SMALLEST_CHECKED_BOX} rc, the smallest box checked for box-size effects on the density and the "
+            "compressibility (docs/pressure_curvature/box_size.md): use more particles", SmallBoxWarning, stacklevel=3)
 
 
 def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: int) -> np.ndarray:

@@ -52,3 +52,18 @@ def test_the_fluid_is_bent_and_the_chord_would_miss(w100t):
     assert first is not None and slope.delta < SLOPE_DELTA  # the curvature term was resolved, delta shrunk
     assert abs(first.curvature_term.value) > 3 * first.curvature_term.error
     assert sigmas(first.chord_root(slope.target_pressure), npt_density) < -AGREEMENT_SIGMAS
+
+
+def test_builder_warns_below_the_smallest_checked_box():
+    import warnings
+
+    from openmm_kernelbd.model import SMALLEST_CHECKED_BOX, SmallBoxWarning
+
+    model = KernelBDModel(scenes.hdpe_melt(32, 1.0).fluid, n_neighbors=64)
+    dynamics = BrownianDynamics(timestep=1 * unit.picosecond, friction=scenes.hdpe_melt(32, 1.0).friction)
+    small = 2.1 * model.rc * unit.nanometer
+    with pytest.warns(SmallBoxWarning, match=r"2\.10 rc"):
+        model.create_simulation(150, dynamics, box_length=small)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SmallBoxWarning)
+        model.create_simulation(150, dynamics, box_length=1.01 * SMALLEST_CHECKED_BOX * model.rc * unit.nanometer)
