@@ -35,7 +35,7 @@ from openmm_kernelbd.stability import critical_timestep
 
 SETS = {  # name: (scene, Nc, densities over n_ref)
     "W100t-nc64": ("W100t", 64, (0.955, 0.965, 0.975, 0.985, 0.995, 1.005)),
-    "W10t-nc64": ("W10t", 64, (0.935, 0.950, 0.965, 0.980, 0.995)),
+    "W10t-nc64": ("W10t", 64, (0.890, 0.910, 0.920, 0.935, 0.950, 0.965, 0.980, 0.995)),
     "W100t-nc128": ("W100t", 128, (0.970, 0.980, 0.990, 1.000)),
 }
 SAMPLE, FRAME, MAX_INDEX = 10, 100, 7
