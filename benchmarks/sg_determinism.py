@@ -50,9 +50,9 @@ def build():
     return model, BrownianDynamics(timestep=FRACTION * estimate, friction=scene.friction)
 
 
-def force_check(model):
-    box = model.box_length_for(N, None).value_in_unit(unit.nanometer)
-    positions = np.random.default_rng(3).uniform(0, box, (N, 3))
+def force_check(model, n):
+    box = model.box_length_for(n, None).value_in_unit(unit.nanometer)
+    positions = np.random.default_rng(3).uniform(0, box, (n, 3))
     kappa = model.square_gradient.value_in_unit(unit.kilojoule_per_mole * unit.nanometer**5)
     calls = []
     for threads in (1, 1, min(2, numba.config.NUMBA_NUM_THREADS)):
@@ -64,10 +64,10 @@ def force_check(model):
             "energy_difference_threads": calls[0][0] - calls[2][0]}
 
 
-def trajectory(model, dynamics, steps, threads):
+def trajectory(model, dynamics, n, steps, threads):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TimestepWarning)
-        simulation = model.create_simulation(N, dynamics, seed=1, platform_properties={"Threads": str(threads)})
+        simulation = model.create_simulation(n, dynamics, seed=1, platform_properties={"Threads": str(threads)})
     fired = None
     try:
         run(simulation, steps, StabilityGuard(model, dynamics, interval=50), progress=False)
@@ -81,16 +81,17 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--quick", action="store_true", help="100 steps")
+    parser.add_argument("--particles", type=int, default=N)
+    parser.add_argument("--quick", action="store_true", help="300 particles, 50 steps")
     args = parser.parse_args(argv)
     if args.quick:
-        args.steps = 100
+        args.particles, args.steps = 300, 50
     args.out.mkdir(parents=True, exist_ok=True)
     model, dynamics = build()
-    result = {"force": force_check(model), "steps": args.steps, "runs": []}
+    result = {"force": force_check(model, args.particles), "particles": args.particles, "steps": args.steps, "runs": []}
     positions = []
     for threads in (1, 1, min(2, numba.config.NUMBA_NUM_THREADS)):
-        x, fired = trajectory(model, dynamics, args.steps, threads)
+        x, fired = trajectory(model, dynamics, args.particles, args.steps, threads)
         positions.append(x)
         result["runs"].append({"threads": threads, "guard": fired})
     result["identical_repeat"] = bool(np.array_equal(positions[0], positions[1]))
@@ -102,7 +103,7 @@ def main(argv=None):
     f = result["force"]
     lines = ["# Square-gradient determinism at a fixed thread count (issue 23)", "",
              f"Command: `{result['command']}`  ", f"Machine: {result['machine']}; shared (load {result['loadavg'][0]:.1f}).", "",
-             f"Point: Table 1 melt (Nm 32, kt_rm 1), Nc {NC}, SG {SG} kappa*, Euler NVT, N {N}, {FRACTION} x the estimate, seed 1.", "",
+             f"Point: Table 1 melt (Nm 32, kt_rm 1), Nc {NC}, SG {SG} kappa*, Euler NVT, N {args.particles}, {FRACTION} x the estimate, seed 1.", "",
              f"- SG force on one random configuration: repeat on 1 thread differs by {f['max_force_difference_repeat']:.3g} kJ/mol/nm at most; "
              f"1 against {f['threads'][2]} threads by {f['max_force_difference_threads']:.3g} (energy {f['energy_difference_threads']:.3g} kJ/mol).",
              f"- {args.steps} steps with the guard: final positions identical on a repeat (1 thread): {result['identical_repeat']}; "

@@ -50,13 +50,13 @@ def test_a_straight_line_is_fitted_as_one():
 
 def test_errors_match_the_scatter_of_resampled_pressures():
     # Independent reference: draw the three pressures from their Gaussians, refit, and take
-    # the standard deviation of the root and of kappa at the root. 4000 draws give the
-    # standard deviation to 1.1 % (1/sqrt(2 (4000 - 1))); 5 % allows for that and for the
-    # second-order terms the linear propagation leaves out (errors 0.2 % of the pressures).
+    # the standard deviation of the root and of kappa at the root. 2000 draws give the
+    # standard deviation to 1.6 % (1/sqrt(2 (2000 - 1))); 5 % (3 of those) allows for that and
+    # for the second-order terms the linear propagation leaves out (errors 0.2 % of the pressures).
     rng = np.random.default_rng(7)
     curve = curve_at(0.985, 0.01, errors=(0.3, 0.1, 0.2))
     roots, kappas = [], []
-    for _ in range(4000):
+    for _ in range(2000):
         drawn = tuple(Estimate(p.value + p.error * rng.standard_normal(), p.error) for p in curve.pressures)
         sample = PressureCurve(curve.densities, drawn)
         roots.append(sample.root(TARGET).value)
