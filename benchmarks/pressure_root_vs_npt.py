@@ -2,11 +2,12 @@
 
 For each case (a scene at Nc, N, dt/dt_crit; Euler, numba backend, one thread, 1 atm):
 
-- ``measure.nvt_pressure_slope``: the density search, then three NVT runs at
-  n (1 - delta), n, n (1 + delta) (delta shrunk where the curvature term is
-  significant). Reported: the quadratic root (the route), the two-point chord root of
-  the first pass (the route before issue 23), the quadratic root of the first pass,
-  kappa at the root, the curvature term and the final delta;
+- ``measure.nvt_pressure_slope(..., adapt_delta=True)``: the density search, then three
+  NVT runs at n (1 - delta), n, n (1 + delta), delta = 1 %, then the outer two again at a
+  smaller delta where the curvature term is significant. Reported: the quadratic root of
+  the first pass (delta 1 %: what the default call, adapt_delta=False, returns for the
+  same seed), the two-point chord root of the first pass (the route before issue 23),
+  the root after the shrink, kappa at the root of each, the curvature term and the final delta;
 - ``measure.npt_compressibility``: one NPT run (MonteCarloBarostat every 10 steps)
   from the EoS density: the mean density after the equilibration cut.
 
@@ -31,6 +32,8 @@ from pathlib import Path
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, scenes, units
+from openmm_kernelbd.analysis import Estimate
+from openmm_kernelbd.analysis.pressure_line import PressureCurve
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.stability import critical_timestep
@@ -72,7 +75,7 @@ def run_case(name, spec, seed):
     scene_name, nc, n, fraction, nvt_steps, npt_steps, *chain = spec
     model, dynamics, chains = setup(scene_name, nc, fraction, *chain)
     n_ref = model.fluid.reference_number_density
-    slope = nvt_pressure_slope(model, dynamics, n, nvt_steps, seed=seed, platform_properties=THREADS, **chains)
+    slope = nvt_pressure_slope(model, dynamics, n, nvt_steps, seed=seed, adapt_delta=True, platform_properties=THREADS, **chains)
     first = slope.first_pass or slope.curve
     target = slope.target_pressure
     npt = npt_compressibility(model, dynamics, n, npt_steps, seed=seed + 1, platform_properties=THREADS, **chains)
@@ -89,6 +92,7 @@ def run_case(name, spec, seed):
         quadratic_root_first=pair(first.root(target), n_ref),
         npt_density=pair(npt.number_density, n_ref),
         kappa_root_over_eos=pair(slope.equilibrium_compressibility, 1.0 / float(model.fluid.inverse_compressibility(slope.equilibrium_density.value))),
+        kappa_root_first_over_eos=pair(first.compressibility_at_root(target), 1.0 / float(model.fluid.inverse_compressibility(first.root(target).value))),
         kappa_npt_over_eos=[npt.volume_fluctuations.value, npt.volume_fluctuations.error],
         nvt_cpu_s=slope.cpu_seconds, npt_cpu_s=npt.cpu_seconds, loadavg=list(os.getloadavg()),
     )
@@ -96,6 +100,21 @@ def run_case(name, spec, seed):
 
 def fmt(p, digits=5):
     return f"{p[0]:.{digits}f} ± {p[1]:.{digits}f}"
+
+
+def kappa_first(row):
+    """kappa/kappa_eos at the first pass's quadratic root (rows written before it was recorded: from their pressures)."""
+    if "kappa_root_first_over_eos" in row:
+        return row["kappa_root_first_over_eos"]
+    scene_name, nc, chain = row["scene"], row["nc"], row.get("chain_length", 1)
+    model, _, _ = setup(scene_name, nc, row["dt_fraction"], chain)
+    n_ref, to_bar = model.fluid.reference_number_density, units.as_pressure(1.0).value_in_unit(unit.bar)
+    curve = PressureCurve(tuple(d * n_ref for d in row["first_densities"]),
+                          tuple(Estimate(p / to_bar, e / to_bar) for p, e in row["first_pressures_bar"]))
+    target = units.pressure(1 * unit.atmosphere)
+    kappa = curve.compressibility_at_root(target)
+    kappa_eos = 1.0 / float(model.fluid.inverse_compressibility(curve.root(target).value))
+    return [kappa.value / kappa_eos, kappa.error / kappa_eos]
 
 
 def sigmas(a, b):
@@ -107,18 +126,21 @@ def write_md(rows, out, command):
         "# The NVT pressure route's root against NPT (issue 23)", "",
         f"Command: `{command}`  ",
         f"Machine: {describe_machine()}; platform CPU, numba backend, 1 thread; shared with other work (load averages in roots.jsonl).", "",
-        "Densities in units of n_ref. 'chord' is the two-point root of the first pass (the route before issue 23); 'quad 1st' the "
-        "quadratic root of the first pass (delta 1 %); 'route' the returned root (after any delta shrink); 'curv' the first pass's "
-        "curvature term (middle pressure minus chord) in bar. Sigmas: (NVT - NPT)/combined error. One standard error.", "",
-        "| case | box/rc | curv 1st [bar] | delta | chord | quad 1st | route | NPT | chord-NPT [sigma] | route-NPT [sigma] | kappa/kappa_eos root | kappa/kappa_eos NPT | CPU s NVT+NPT |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Densities in units of n_ref. 'chord': the two-point root of the first pass (delta 1 %, the route before issue 23); 'quad': "
+        "the quadratic root of the first pass (the default route, adapt_delta=False); 'shrunk': the root after the delta shrink "
+        "(adapt_delta=True; delta the final one); 'curv': the first pass's curvature term (middle pressure minus chord) in bar. "
+        "Sigmas: (NVT - NPT)/combined error. kappa/kappa_eos at the root (kappa_eos at that density), for the NPT run its volume "
+        "fluctuations against kappa_eos at its density; for chains kappa_eos is the unbonded fluid's. One standard error.", "",
+        "| case | box/rc | curv [bar] | delta | chord | quad | shrunk | NPT | chord-NPT [sigma] | quad-NPT [sigma] | shrunk-NPT [sigma] | kappa/kappa_eos quad | kappa/kappa_eos shrunk | kappa/kappa_eos NPT | CPU s NVT+NPT |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['case']} | {r['box_over_rc']:.2f} | {r['curvature_first_bar'][0]:.1f} ± {r['curvature_first_bar'][1]:.1f} | {r['delta']:.4f} | "
             f"{fmt(r['chord_root_first'])} | {fmt(r['quadratic_root_first'])} | {fmt(r['root'])} | {fmt(r['npt_density'])} | "
-            f"{sigmas(r['chord_root_first'], r['npt_density']):+.1f} | {sigmas(r['root'], r['npt_density']):+.1f} | "
-            f"{fmt(r['kappa_root_over_eos'], 3)} | {fmt(r['kappa_npt_over_eos'], 3)} | {r['nvt_cpu_s']:.0f}+{r['npt_cpu_s']:.0f} |")
+            f"{sigmas(r['chord_root_first'], r['npt_density']):+.1f} | {sigmas(r['quadratic_root_first'], r['npt_density']):+.1f} | "
+            f"{sigmas(r['root'], r['npt_density']):+.1f} | {fmt(kappa_first(r), 3)} | {fmt(r['kappa_root_over_eos'], 3)} | "
+            f"{fmt(r['kappa_npt_over_eos'], 3)} | {r['nvt_cpu_s']:.0f}+{r['npt_cpu_s']:.0f} |")
     (out / "roots.md").write_text("\n".join(lines) + "\n")
 
 
@@ -128,6 +150,7 @@ def main(argv=None):
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="W100t at N = 300 with short runs")
+    parser.add_argument("--table-only", action="store_true", help="rewrite roots.md from roots.jsonl, run nothing")
     args = parser.parse_args(argv)
     cases = {name: CASES[name] for name in args.cases}
     if args.quick:
@@ -136,7 +159,7 @@ def main(argv=None):
     log = args.out / "roots.jsonl"
     rows = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
     command = "python benchmarks/pressure_root_vs_npt.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    for name, spec in cases.items():
+    for name, spec in ({} if args.table_only else cases).items():
         if any(r["case"] == name for r in rows):
             continue
         start = time.time()

@@ -147,8 +147,8 @@ def write_outputs(results, args, out, command):
         "Every run is in `runs/<system>[-nc<Nc>][-n<N>][-dt<dt/dt_crit>]` (defaults: Nc = 64, N = 500, dt/dt_crit 0.3 for Helfand and "
         "0.1 for Sanchez-Lacombe); the table gathers all of them. Euler; dt is a fraction of the original EoS's estimated critical step, "
         "NPT at 1 atm for the before/after runs (barostat every 10 steps); each slope measurement runs `steps` steps at "
-        "each of n and n(1 -+ delta) after a search for the fluid's own density (delta 1 %, shrunk where P(n) bends: about 3.25 "
-        "or 5.25 `steps` in all); n_sim is the root of the quadratic through the three, kappa_sim its slope there (issue 23). Errors: one standard error.",
+        "each of n and n(1 -+ 1 %) after a search for the fluid's own density (about 3.25 `steps` in all); n_sim is the "
+        "root of the quadratic through the three, kappa_sim from its slope there (issue 23). Errors: one standard error.",
         "",
         "Ratios are to the targets (water: 1000 kg/m^3 and 0.50 GPa^-1; others: the original EoS at 1 atm). "
         "'first' is the first slope measurement (Cw = 1, the EoS pinned to the target), 'final' the calibration's last; "

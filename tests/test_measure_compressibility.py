@@ -33,11 +33,11 @@ def test_repeated_seeds_scatter_as_the_error_says():
     model, dynamics = cheap_case()
     # The inverse ratio (a bulk modulus) is linear in the two mean pressures, so its
     # seed-to-seed scatter is Gaussian to the order the error propagation assumes.
-    # At a fixed density (no search) and a fixed delta, so that every seed measures the same slope.
+    # At a fixed density (no search), so that every seed measures the same slope.
     centre = model.fluid.reference_number_density * u.nanometer**-3
     values, errors = [], []
     for seed in range(1, N_SEEDS + 1):
-        ratio = measure_compressibility(model, dynamics, N_PARTICLES, STEPS, seed=seed, number_density=centre, adapt_delta=False,
+        ratio = measure_compressibility(model, dynamics, N_PARTICLES, STEPS, seed=seed, number_density=centre,
                                         sample_interval=DENSE_INTERVAL, platform_properties={"Threads": "1"})
         values.append(1.0 / ratio.value)
         errors.append(ratio.error / ratio.value**2)

@@ -1,12 +1,14 @@
 """The NVT pressure route's density root on a stiff, bent fluid agrees with NPT (issue 23).
 
-W100t at Nc = 64 (kt_r ~ 7e-4): P(n) has a minimum (a spinodal) about 1.5 % below the
+W100t at Nc = 64 (kt_r = 6.4e-4): P(n) has a minimum (a spinodal) about 1.5 % below the
 1 atm root, and bends so much across n (1 -+ 1 %) that the straight line through two
 outer pressures puts the root 0.3-0.5 % low, 5-13 standard errors (docs/pressure_curvature).
-300 particles (box 2.7 rc), 1000 steps per NVT density, 4000 NPT steps: 15 CPU s.
+300 particles (box 2.7 rc), 1000 steps per NVT density, 4000 NPT steps: 10 CPU s; the
+delta-shrink wiring on the same fluid another 8.
 """
 
 import math
+import warnings
 
 import pytest
 
@@ -23,13 +25,18 @@ THREADS = {"Threads": "1"}
 AGREEMENT_SIGMAS = 3.0
 
 
-@pytest.fixture(scope="module")
-def w100t():
+def w100t_case():
     scene = scenes.scene("W100t")
     model = KernelBDModel(scene.fluid, n_neighbors=64)
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction, pressure=scene.pressure)
     dynamics = BrownianDynamics(timestep=0.3 * critical_timestep(model, probe), friction=scene.friction,
                                 pressure=1 * unit.atmosphere, barostat_interval=10)
+    return model, dynamics
+
+
+@pytest.fixture(scope="module")
+def w100t():
+    model, dynamics = w100t_case()
     slope = nvt_pressure_slope(model, dynamics, N_PARTICLES, NVT_STEPS, seed=SEED, platform_properties=THREADS)
     npt = npt_compressibility(model, dynamics, N_PARTICLES, NPT_STEPS, seed=SEED + 100, platform_properties=THREADS)
     return slope, npt.number_density
@@ -40,18 +47,30 @@ def sigmas(a, b):
 
 
 def test_root_agrees_with_npt(w100t):
-    # Only the public route (the same call before issue 23): with the two-point root this
-    # read -6.8 sigma.
+    # Only the public route (the same call before issue 23): with the two-point root of the
+    # code before it this read -4.7 sigma.
     slope, npt_density = w100t
     assert abs(sigmas(slope.equilibrium_density, npt_density)) < AGREEMENT_SIGMAS
 
 
 def test_the_fluid_is_bent_and_the_chord_would_miss(w100t):
     slope, npt_density = w100t
+    assert slope.delta == pytest.approx(SLOPE_DELTA) and slope.first_pass is None  # no shrink by default
+    assert abs(slope.curvature_term.value) > 3 * slope.curvature_term.error
+    assert sigmas(slope.chord_equilibrium_density, npt_density) < -AGREEMENT_SIGMAS
+
+
+def test_adapt_delta_shrinks_on_the_bent_fluid():
+    # The wiring of shrunk_delta (its rule is tested in test_pressure_line): the outer runs
+    # are repeated closer in and the 1 % curve is kept.
+    model, dynamics = w100t_case()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the block-average warning of short runs
+        slope = nvt_pressure_slope(model, dynamics, N_PARTICLES, NVT_STEPS, seed=SEED, adapt_delta=True, platform_properties=THREADS)
     first = slope.first_pass
-    assert first is not None and slope.delta < SLOPE_DELTA  # the curvature term was resolved, delta shrunk
-    assert abs(first.curvature_term.value) > 3 * first.curvature_term.error
-    assert sigmas(first.chord_root(slope.target_pressure), npt_density) < -AGREEMENT_SIGMAS
+    assert first is not None and abs(first.curvature_term.value) > 3 * first.curvature_term.error
+    assert slope.delta < SLOPE_DELTA and slope.densities[1] == first.densities[1]
+    assert slope.pressures[1] == first.pressures[1]  # the middle run is kept
 
 
 def test_builder_warns_below_the_smallest_checked_box():

@@ -110,7 +110,7 @@ def measure_run(
 
     With ``compressibility_steps`` > 0 the compressibility is also measured by
     ``nvt_pressure_slope`` at the run's measured density (three NVT runs of that
-    many steps each, five where P(n) bends, from the EoS box; no density search needed).
+    many steps each, from the EoS box; no density search needed).
 
     A ready ``simulation`` may be passed (for a live Context, e.g. after a Cw
     change); otherwise one is created from ``model`` and ``dynamics`` in a box
@@ -255,11 +255,11 @@ def sample_pressure(simulation, model, dynamics, n_steps: int, *, sample_interva
 #: times (n* - n)/(n delta). On the Table 1 melt at Nc = 128, delta = 5 % gives kappa 4 %
 #: above delta = 2 % (docs/compressibility), so about 0.8 % at 2 % and 0.2 % at 1 %.
 SLOPE_DELTA = 0.01
-#: The starting delta is shrunk when the curvature term (the middle pressure's distance from
-#: the chord, -P'' (n delta)^2 / 2) exceeds this many of its standard errors: a curve bent
-#: that much near a spinodal (W100t at Nc = 64: 32 bar against 1.5) has a large cubic term
-#: too. Three, not one: a needless shrink costs two more runs and a 2-4x larger kappa error,
-#: so noise alone should trigger it rarely (0.3 % of runs).
+#: With ``adapt_delta``, delta is shrunk when the curvature term (the middle pressure's
+#: distance from the chord, -P'' (n delta)^2 / 2) exceeds this many of its standard errors
+#: (W100t at Nc = 64: 30 bar against 1.4), in case the cubic term is large too. Three, not
+#: one: a needless shrink costs two more runs and a larger kappa error, so noise alone
+#: should trigger it rarely (0.3 % of runs).
 CURVATURE_SIGMAS = 3.0
 #: A shrink aims the curvature term at one standard error (it scales as delta^2), but never
 #: cuts delta below this fraction in one step (the slope's error grows as 1/delta).
@@ -415,17 +415,22 @@ def shrunk_delta(curve: PressureCurve, delta: float) -> float | None:
 
 def nvt_pressure_slope(
     model, dynamics, n_particles: int, steps: int, *, seed: int = 1, number_density=None,
-    delta: float = SLOPE_DELTA, adapt_delta: bool = True, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
+    delta: float = SLOPE_DELTA, adapt_delta: bool = False, sample_interval: int = SLOPE_SAMPLE_INTERVAL,
     platform: str = "CPU", platform_properties: dict | None = None, backend: str = "auto", progress: bool = False,
     diffusion_frames: int = 0, chain_length: int = 1, bond_length=None,
 ) -> PressureSlope:
     """NVT pressures at ``n``, ``n (1 - delta)`` and ``n (1 + delta)``, ``steps`` each (see ``measure_compressibility``).
 
-    With ``adapt_delta`` (the default), when the curvature term of the three
-    pressures exceeds ``CURVATURE_SIGMAS`` of its error, delta is shrunk (by
-    sqrt(error/term), at least to ``MIN_DELTA_FACTOR`` of itself, at most
-    ``MAX_DELTA_SHRINKS`` times) and the two outer runs are repeated; the
-    middle run is kept and the wider curve is returned as ``first_pass``.
+    With ``adapt_delta``, when the curvature term of the three pressures
+    exceeds ``CURVATURE_SIGMAS`` of its error (``shrunk_delta``), delta is
+    shrunk (by sqrt(error/term), at least to ``MIN_DELTA_FACTOR`` of itself, at
+    most ``MAX_DELTA_SHRINKS`` times) and the two outer runs are repeated; the
+    middle run is kept and the wider curve is returned as ``first_pass``. It is
+    off by default: where P(n) bends most (W100t and W10t at Nc = 64), the
+    root and kappa at the root of the 1 % quadratic equal those after the
+    shrink within errors, while the shrink makes kappa's error 2.5-8x larger
+    (docs/pressure_curvature/README.md). The curvature term (``curvature_term``)
+    is reported either way.
 
     With ``diffusion_frames`` > 0 each run also keeps that many unwrapped
     frames and ``diffusion`` is the mean of the three runs' MSD fits
@@ -525,7 +530,7 @@ def measure_compressibility(model, dynamics, n_particles: int, steps: int, *, se
     density when the dynamics are NVT).
 
     Three NVT runs of ``steps`` each, at ``n``, ``n (1 - delta)`` and
-    ``n (1 + delta)`` (``delta`` 1 %, shrunk where P(n) bends, see
+    ``n (1 + delta)`` (``delta`` 1 %; optionally shrunk where P(n) bends, see
     ``nvt_pressure_slope``), sample the pressure ``N kT/V - dE/dV``
     (``pressure.pressure_by_volume_scaling``; under Brownian dynamics the kinetic
     pressure is ``N kT/V`` exactly) every 10 steps; each run's mean and error come
