@@ -147,7 +147,7 @@ def test_joint_calibration_meets_both_targets(tmp_path):
     assert new_dynamics == dynamics
     check = nvt_pressure_slope(new_model, dynamics, 300, STEPS, seed=101, platform_properties=properties)
     density = check.equilibrium_density.ratio_to(report.target_density)
-    kappa = check.compressibility.ratio_to(report.target_compressibility)
+    kappa = check.equilibrium_compressibility.ratio_to(report.target_compressibility)  # at the root, as the calibration measures it
     assert abs(density.value - 1) <= DENSITY_TOLERANCE + 3 * density.error
     assert abs(kappa.value - 1) <= COMPRESSIBILITY_TOLERANCE + 3 * kappa.error
 
