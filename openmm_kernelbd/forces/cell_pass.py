@@ -1,11 +1,10 @@
-"""The cell-list pair pass that both numba forces share (EoS and square gradient).
+"""The cell-list pair pass that the numba forces share (EoS, square gradient, chi).
 
-Pass 1 of both computations: wrap and sort the particles by cell (cells of
+Pass 1 of each computation: wrap and sort the particles by cell (cells of
 edge at least ``rc/2``), visit each unordered pair of neighbouring cells once
 (a half stencil), sum the kernel over each particle's neighbours and cache,
-for every pair closer than rc, the partner's index and a 3-vector
-``g(r) (r_i - r_j)`` whose radial factor ``g`` the caller chooses (``w'(r)/r``
-for the EoS force, the pair displacement for the square-gradient one). The
+for every pair closer than rc, the partner's index, the displacement
+d = r_i - r_j and w'(r)/r. The later passes of every term read that one cache. The
 cell list is rebuilt on every call: Brownian steps move particles too far for
 a Verlet skin to pay. Work is split into a fixed number of chunks of cells
 (numba ``prange``), each writing its own buffer, summed in a fixed order: the
@@ -24,6 +23,7 @@ import numba
 import numpy as np
 import openmm.unit as u
 
+from ..box import vector_edges
 from ..kernels import PolynomialKernel
 
 # GNU OpenMP, numba's default threading layer on Linux, kills any process
@@ -160,29 +160,42 @@ def horner(coefficients, r):
 def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_rounding, chunk_cells, cutoff2, w_coefficients, g_coefficients, g_inverse, nsum, pair_first, pair_last, pair_j, pair_v, pair_count):
     """Pass 1 for the cells of chunk c: kernel sums ``nsum[c, k]`` (no self term) and the pair cache.
 
-    The pairs particle i (sorted order) owns are ``pair_j[c, pair_first[i]:pair_last[i]]``,
-    each with ``pair_v = (w'(r)/r) (r_i - r_j)``. ``pair_count[c]`` is the
-    number of pairs the chunk found; beyond the cache's capacity the cache is
-    incomplete and the caller must grow it and rerun.
+    The pairs particle i (sorted order) owns are slots ``pair_first[i]:pair_last[i]``
+    of chunk c's cache: ``pair_j[c, slot]`` the partner and ``pair_v[c, slot]``
+    the displacement d = r_i - r_j (minimum image) in columns 0-2 and w'(r)/r
+    in column 3 (one 32-byte row per pair: measured faster than separate
+    arrays, docs/benchmarks/roofline.md). ``pair_count[c]`` is the number of pairs the chunk found; beyond the
+    cache's capacity the cache is incomplete and the caller must grow it and
+    rerun.
 
     For each cell the partners are gathered once into contiguous arrays, own
     cell first, each neighbour cell at the periodic image that its stencil
     offset reaches; every particle of the cell then scans that list in one
-    loop the compiler vectorises, and the pairs within the cutoff are
-    compacted without branches. Along an axis with fewer than 2 reach + 1
-    cells (``by_rounding``) a cell can be reached through two images, so there
-    the image is chosen per pair (minimum image) instead.
+    loop the compiler vectorises (squared distances), the pairs within the
+    cutoff are compacted without branches, and a scalar loop computes w and
+    w'/r of those, scatters w into the partners' sums and fills the cache
+    (a version that moved w and w'/r into a vectorised loop of its own, with
+    the partners copied to contiguous arrays first, was slower: the copies
+    cost more than the SIMD saved). Along an axis with fewer
+    than 2 reach + 1 cells (``by_rounding``) a cell can be reached through
+    two images, so there the image is chosen per pair (minimum image).
     """
     nx, ny = n_cells[0], n_cells[1]
     lx, ly, lz = box[0], box[1], box[2]
     ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / lz
     round_x, round_y, round_z = by_rounding[0], by_rounding[1], by_rounding[2]
     any_rounding = round_x or round_y or round_z
+    # The minimum-image shift per axis, zero where the stencil's image is exact:
+    # subtracting 0 * floor(...) leaves d unchanged to the bit.
+    rx = lx if round_x else 0.0
+    ry = ly if round_y else 0.0
+    rz = lz if round_z else 0.0
     n = xs.shape[0]
     capacity = pair_j.shape[1]
     buffer = nsum[c]
     buffer[:] = 0.0
     count = 0
+    cj, cv = pair_j[c], pair_v[c]
     gx = np.empty(n)
     gy = np.empty(n)
     gz = np.empty(n)
@@ -219,12 +232,9 @@ def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_
                     dx = xi - px[t]
                     dy = yi - py[t]
                     dz = zi - pz[t]
-                    if round_x:
-                        dx -= lx * math.floor(dx * ix + 0.5)
-                    if round_y:
-                        dy -= ly * math.floor(dy * iy + 0.5)
-                    if round_z:
-                        dz -= lz * math.floor(dz * iz + 0.5)
+                    dx -= rx * math.floor(dx * ix + 0.5)
+                    dy -= ry * math.floor(dy * iy + 0.5)
+                    dz -= rz * math.floor(dz * iz + 0.5)
                     r2[t] = dx * dx + dy * dy + dz * dz
             else:
                 for t in range(length):
@@ -236,36 +246,34 @@ def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_
             for t in range(length):
                 accepted[k] = t
                 k += r2[t] < cutoff2
-            # Pairs within the cutoff: w, w'/r, the sums and the cache.
-            ni = 0.0
             pair_first[i] = count
-            store = count + k <= capacity
             partners = gj[p + 1 : m]
+            # The pairs within the cutoff: w, w'/r, the sums and the cache.
+            ni = 0.0
+            store = count + k <= capacity
             for q in range(k):
                 t = accepted[q]
                 dx = xi - px[t]
                 dy = yi - py[t]
                 dz = zi - pz[t]
                 if any_rounding:
-                    if round_x:
-                        dx -= lx * math.floor(dx * ix + 0.5)
-                    if round_y:
-                        dy -= ly * math.floor(dy * iy + 0.5)
-                    if round_z:
-                        dz -= lz * math.floor(dz * iz + 0.5)
+                    dx -= rx * math.floor(dx * ix + 0.5)
+                    dy -= ry * math.floor(dy * iy + 0.5)
+                    dz -= rz * math.floor(dz * iz + 0.5)
                 r = math.sqrt(r2[t])
                 w = horner(w_coefficients, r)
-                g = horner(g_coefficients, r)
-                if g_inverse != 0.0 and r > 0.0:
-                    g += g_inverse / r
                 j = partners[t]
                 ni += w
                 buffer[j] += w
                 if store:
-                    pair_j[c, count + q] = j
-                    pair_v[c, count + q, 0] = g * dx
-                    pair_v[c, count + q, 1] = g * dy
-                    pair_v[c, count + q, 2] = g * dz
+                    g = horner(g_coefficients, r)
+                    if g_inverse != 0.0 and r > 0.0:
+                        g += g_inverse / r
+                    cj[count + q] = j
+                    cv[count + q, 0] = dx
+                    cv[count + q, 1] = dy
+                    cv[count + q, 2] = dz
+                    cv[count + q, 3] = g
             count += k
             buffer[i] += ni
             pair_last[i] = count
@@ -374,13 +382,25 @@ def _kernel_coefficients(kernel: PolynomialKernel, cutoff: float):
 # -- the computation -----------------------------------------------------------------
 
 
-class CellPairPass:
-    """Pass 1 over a cell list, shared by the EoS force and the square-gradient force.
+def _in_nm(quantity) -> np.ndarray:
+    """The numpy array of an OpenMM State's Quantity in nm, without a copy when it is in nm already."""
+    # An OpenMM State returns nm; value_in_unit would still multiply by 1 and copy
+    # (measured: 48 against 15 us for 2000 positions, docs/benchmarks/round_trip.md).
+    return quantity._value if quantity.unit is u.nanometer else quantity.value_in_unit(u.nanometer)
 
-    Holds the settings both validate (kernel, cutoff [nm], numba threads), the
-    cell grid of the current box and the pair cache: for each pair closer than
-    rc, the partner index and a 3-vector (``g(r) d`` with ``g`` the
-    coefficients given to ``_pair_pass``).
+
+def state_positions_and_edges(state):
+    """Positions [nm], (N, 3), and the box edges [nm] of an OpenMM State (a triclinic box raises)."""
+    return _in_nm(state.getPositions(asNumpy=True)), vector_edges(_in_nm(state.getPeriodicBoxVectors(asNumpy=True)))
+
+
+class CellPairPass:
+    """Pass 1 over a cell list, shared by the EoS, square-gradient and chi forces.
+
+    Holds the settings all three validate (kernel, cutoff [nm], numba
+    threads), the cell grid of the current box and the pair cache: for each
+    pair closer than rc, in chunk c's slots, the partner index ``_pair_j[c]``,
+    the displacement d = r_i - r_j ``_pair_v[c, :, 0:3]`` and w'(r)/r ``_pair_v[c, :, 3]``.
     """
 
     def __init__(self, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
@@ -396,14 +416,20 @@ class CellPairPass:
                 )
             threads = int(threads)
         self.kernel, self.cutoff, self.threads = kernel, float(cutoff), threads
-        self._w, self._g, self._g_inverse = _kernel_coefficients(kernel, self.cutoff)
+        self._w_poly, self._g_poly, self._g_inverse = _kernel_coefficients(kernel, self.cutoff)
         self._self_value = kernel.self_value(self.cutoff)
         # Fixed for the process, not by the thread count, so that results do not depend on it.
         self._n_chunks = numba.config.NUMBA_NUM_THREADS
         self._grid = None
         self._stencil = None
-        self._pair_j = np.empty((self._n_chunks, 0), dtype=np.uint32)
-        self._pair_v = np.empty((self._n_chunks, 0, 3))
+        self._allocate_cache(0)
+        #: The configurational virial W_ab = sum over pairs of d_a F_b [kJ/mol] of the last
+        #: force evaluation (None before the first): P_ab = (N kT delta_ab + W_ab)/V.
+        self.last_virial = None
+
+    def _allocate_cache(self, slots: int) -> None:
+        self._pair_j = np.empty((self._n_chunks, slots), dtype=np.uint32)
+        self._pair_v = np.empty((self._n_chunks, slots, 4))
 
     @staticmethod
     def _inputs(positions, box_lengths):
@@ -439,9 +465,8 @@ class CellPairPass:
             self._grid, self._stencil = grid, (run_start, runs, by_rounding)
         return np.array(grid, dtype=np.int64)
 
-    def _pair_pass(self, sorted_positions, cell_start, box, n_cells, g, g_inverse):
-        """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds;
-        the cache holds ``(g_inverse/r + sum g_k r^k) d`` per pair."""
+    def _pair_pass(self, sorted_positions, cell_start, box, n_cells):
+        """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds."""
         n = len(sorted_positions[0])
         chunks = self._n_chunks
         # Chunks of whole cells holding about equal numbers of particles.
@@ -450,8 +475,7 @@ class CellPairPass:
         ideal_pairs = 0.5 * n * (4.0 * math.pi / 3.0) * self.cutoff**3 * n / np.prod(box)
         wanted = int(_PAIR_CAPACITY_FACTOR * ideal_pairs / chunks) + 64
         if self._pair_j.shape[1] < wanted:
-            self._pair_j = np.empty((chunks, wanted), dtype=np.uint32)
-            self._pair_v = np.empty((chunks, wanted, 3))
+            self._allocate_cache(wanted)
         nsum = np.empty((chunks, n))
         pair_first = np.empty(n, dtype=np.int64)
         pair_last = np.empty(n, dtype=np.int64)
@@ -459,12 +483,11 @@ class CellPairPass:
         while True:
             _density_pass(
                 *sorted_positions, box, n_cells, cell_start, *self._stencil,
-                chunk_cells, self.cutoff**2, self._w, g, g_inverse,
+                chunk_cells, self.cutoff**2, self._w_poly, self._g_poly, self._g_inverse,
                 nsum, pair_first, pair_last, self._pair_j, self._pair_v, pair_count,
             )  # fmt: skip
             needed = int(pair_count.max())
             if needed <= self._pair_j.shape[1]:
                 break
-            self._pair_j = np.empty((chunks, int(1.2 * needed)), dtype=np.uint32)
-            self._pair_v = np.empty((chunks, int(1.2 * needed), 3))
+            self._allocate_cache(int(1.2 * needed))
         return _sum_chunks(nsum), cell_start[chunk_cells], pair_first, pair_last

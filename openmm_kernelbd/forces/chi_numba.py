@@ -1,10 +1,11 @@
 """The chi term's numba twin: E_chi of ``chi.py`` over the shared cell pass, in an ``openmm.PythonForce``.
 
-Pass 1 of ``cell_pass`` caches each pair's displacement d = r_i - r_j (as
-the square-gradient force does); one more compiled pass over that cache sums
-``w(r)`` over the A-B pairs and the forces ``-(w'(r)/r) d``, in fixed-order
-per-chunk buffers (the result does not depend on the thread count); the
-prefactor ``chi kT Cw / n_r`` multiplies both at the end. Double precision.
+Pass 1 of ``cell_pass`` caches each pair's displacement d = r_i - r_j and
+w'(r)/r; one more compiled pass over that cache sums ``w(r)`` over the A-B
+pairs, the forces ``-(w'(r)/r) d`` and the virial ``sum d_a F_b``
+(``last_virial`` [kJ/mol]), in fixed-order per-chunk buffers (the result does
+not depend on the thread count); the prefactor ``chi kT Cw / n_r`` multiplies
+them at the end. Double precision.
 Units: nm, kJ/mol, kJ/mol/nm.
 """
 
@@ -15,47 +16,62 @@ import math
 import numba
 import numpy as np
 import openmm
-import openmm.unit as u
 
-from ..box import state_edges
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, sort_into_cells, state_positions_and_edges, unsort_forces
 from .chi import CHI, FORCE_NAME, check_chi, chi_prefactor
 from .customgb import CW
 
 
 @jit(parallel=True)
-def _chi_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, species, w_coefficients, g_coefficients, g_inverse, energies, forces):
-    """Per chunk: ``sum w(r)`` over its A-B pairs and ``-sum (w'(r)/r) d`` per particle (sorted order)."""
+def _chi_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, species, w_coefficients, energies, forces, virials):
+    """Per chunk: ``sum w(r)`` over its A-B pairs, ``-sum (w'(r)/r) d`` per particle (sorted order)
+    and ``sum d_a F_b`` with F = -(w'(r)/r) d (all before the prefactor)."""
     for c in numba.prange(chunk_first.shape[0] - 1):
         buffer = forces[c]
         buffer[:, :] = 0.0
+        cj, cv = pair_j[c], pair_v[c]
         energy = 0.0
+        wxx = 0.0
+        wyy = 0.0
+        wzz = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyz = 0.0
         for i in range(chunk_first[c], chunk_first[c + 1]):
             si = species[i]
             fx = 0.0
             fy = 0.0
             fz = 0.0
             for p in range(pair_first[i], pair_last[i]):
-                j = pair_j[c, p]
+                j = cj[p]
                 if species[j] == si:
                     continue
-                dx, dy, dz = pair_d[c, p, 0], pair_d[c, p, 1], pair_d[c, p, 2]
-                r = math.sqrt(dx * dx + dy * dy + dz * dz)
-                energy += horner(w_coefficients, r)
-                g = horner(g_coefficients, r)
-                if g_inverse != 0.0 and r > 0.0:
-                    g += g_inverse / r
-                fx -= g * dx
-                fy -= g * dy
-                fz -= g * dz
-                buffer[j, 0] += g * dx
-                buffer[j, 1] += g * dy
-                buffer[j, 2] += g * dz
+                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
+                energy += horner(w_coefficients, math.sqrt(dx * dx + dy * dy + dz * dz))
+                g = cv[p, 3]
+                px = -g * dx
+                py = -g * dy
+                pz = -g * dz
+                fx += px
+                fy += py
+                fz += pz
+                buffer[j, 0] -= px
+                buffer[j, 1] -= py
+                buffer[j, 2] -= pz
+                wxx += dx * px
+                wyy += dy * py
+                wzz += dz * pz
+                wxy += dx * py
+                wxz += dx * pz
+                wyz += dy * pz
             buffer[i, 0] += fx
             buffer[i, 1] += fy
             buffer[i, 2] += fz
         energies[c] = energy
+        virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
+        virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
+        virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
 
 
 class ChiComputation(CellPairPass):
@@ -78,9 +94,9 @@ class ChiComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        positions, edges = state_positions_and_edges(state)
         parameters = state.getParameters()
-        return self.energy_and_forces(positions, state_edges(state), parameters[CHI], parameters[CW])
+        return self.energy_and_forces(positions, edges, parameters[CHI], parameters[CW])
 
     def energy_and_forces(self, positions, box_lengths, chi: float, cw: float):
         """E_chi [kJ/mol] and its forces (N, 3) [kJ/mol/nm] of positions [nm] in an orthorhombic box [nm]."""
@@ -88,18 +104,20 @@ class ChiComputation(CellPairPass):
         if positions.shape != (len(self.species), 3):
             raise ValueError(f"positions must be an ({len(self.species)}, 3) array, got shape {positions.shape}")
         if not np.isfinite(positions).all():
+            self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)
         n_cells = self._cells(box)
         with self._numba_threads():
             xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
-            # Pass 1 with g = 1: the cache holds each pair's d = r_i - r_j.
-            _, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells, (1.0,), 0.0)
+            _, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells)
             energies = np.zeros(self._n_chunks)
             forces = np.empty((self._n_chunks, len(positions), 3))
+            virials = np.empty((self._n_chunks, 3, 3))
             _chi_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self.species[order],
-                      self._w, self._g, self._g_inverse, energies, forces)
+                      self._w_poly, energies, forces, virials)
             forces = unsort_forces(forces, order)
         scale = chi * self.prefactor * cw
+        self.last_virial = scale * virials.sum(axis=0)
         return scale * float(energies.sum()), scale * forces
 
 

@@ -15,8 +15,10 @@ from the ``PolynomialKernel``, the free energy and pressure from the
 ``EquationOfState``: no EoS code is repeated here, so every EoS works.
 
 Pass 1 is the shared cell pass of ``cell_pass.py``, caching for every pair
-closer than rc the partner's index and ``(w'(r)/r) (r_i - r_j)``; pass 2 reads
-that cache instead of searching again, in the same fixed chunks (the result
+closer than rc the partner's index, d = r_i - r_j and ``w'(r)/r``; pass 2 reads
+that cache instead of searching again, sums the configurational virial
+``W_ab = sum_pairs d_a F_b`` [kJ/mol] on the way (``last_virial``; the pressure
+tensor is ``(N kT delta_ab + W_ab)/V``), in the same fixed chunks (the result
 does not depend on the thread count). Double precision throughout. Unlike the CustomGBForce, two particles at the same position get
 finite forces (``w'(r)/r`` is a polynomial for Lucy's kernel).
 
@@ -33,41 +35,58 @@ import time
 import numba
 import numpy as np
 import openmm
-import openmm.unit as u
 
-from ..box import state_edges
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
-from .cell_pass import CellPairPass, jit, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, jit, sort_into_cells, state_positions_and_edges, unsort_forces
 from .customgb import CW
 
 
 @jit(parallel=True)
-def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces):
-    """Pass 2: ``forces[c, k, :]`` per chunk from the pair cache and ``fprime = Cw df/dn``."""
+def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials):
+    """Pass 2: ``forces[c, k, :]`` per chunk from the pair cache and ``fprime = Cw df/dn``,
+    and the chunk's virial ``virials[c, a, b] = sum d_a F_b`` (F the force on i from j)."""
     for c in numba.prange(chunk_first.shape[0] - 1):
         buffer = forces[c]
         buffer[:, :] = 0.0
+        cj, cv = pair_j[c], pair_v[c]
+        wxx = 0.0
+        wyy = 0.0
+        wzz = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyz = 0.0
         for i in range(chunk_first[c], chunk_first[c + 1]):
             fpi = fprime[i]
             fx = 0.0
             fy = 0.0
             fz = 0.0
             for p in range(pair_first[i], pair_last[i]):
-                j = pair_j[c, p]
-                s = -(fpi + fprime[j])
-                dx = s * pair_v[c, p, 0]
-                dy = s * pair_v[c, p, 1]
-                dz = s * pair_v[c, p, 2]
-                fx += dx
-                fy += dy
-                fz += dz
-                buffer[j, 0] -= dx
-                buffer[j, 1] -= dy
-                buffer[j, 2] -= dz
+                j = cj[p]
+                s = -(fpi + fprime[j]) * cv[p, 3]
+                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
+                px = s * dx
+                py = s * dy
+                pz = s * dz
+                fx += px
+                fy += py
+                fz += pz
+                buffer[j, 0] -= px
+                buffer[j, 1] -= py
+                buffer[j, 2] -= pz
+                # A central force: the tensor d (x) F = s d (x) d is symmetric.
+                wxx += dx * px
+                wyy += dy * py
+                wzz += dz * pz
+                wxy += dx * py
+                wxz += dx * pz
+                wyz += dy * pz
             buffer[i, 0] += fx
             buffer[i, 1] += fy
             buffer[i, 2] += fz
+        virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
+        virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
+        virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
 
 
 class KernelDensityComputation(CellPairPass):
@@ -103,16 +122,20 @@ class KernelDensityComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
-        return self.energy_and_forces(positions, state_edges(state), state.getParameters()[CW])
+        positions, edges = state_positions_and_edges(state)
+        return self.energy_and_forces(positions, edges, state.getParameters()[CW])
 
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """Energy [kJ/mol] and forces, array (N, 3) [kJ/mol/nm], of ``positions`` [nm]
         (wrapped or not) in the orthorhombic box of edges ``box_lengths`` [nm]."""
-        return self._evaluate(positions, box_lengths, cw, None)
+        return self._evaluate(positions, box_lengths, cw, None, None)
 
-    def profile(self, positions, box_lengths, cw: float = 1.0, repeats: int = 20) -> dict:
+    def profile(self, positions, box_lengths, cw: float = 1.0, repeats: int = 20, clock=time.perf_counter) -> dict:
         """Median seconds per call of each phase of ``energy_and_forces``, over ``repeats`` calls.
+
+        ``clock`` reads the time: wall clock by default; ``time.process_time``
+        (CPU seconds of the process, all threads) leaves out the time the
+        process waited for a core on a shared machine.
 
         Phases: ``cell_list`` (wrap and sort into cells), ``density_pass``
         (pass 1 and the sum of the chunks), ``eos`` (numpy f_ex and df/dn),
@@ -122,7 +145,7 @@ class KernelDensityComputation(CellPairPass):
         samples = []
         for _ in range(repeats):
             marks = []
-            self._evaluate(positions, box_lengths, cw, marks)
+            self._evaluate(positions, box_lengths, cw, marks, clock)
             samples.append(marks)
         names = [name for name, _ in samples[0][1:]]
         result = {}
@@ -132,18 +155,19 @@ class KernelDensityComputation(CellPairPass):
         return result
 
     # -- the phases ---------------------------------------------------------------------
-    def _evaluate(self, positions, box_lengths, cw, marks):
-        mark = (lambda name: marks.append((name, time.perf_counter()))) if marks is not None else (lambda name: None)
+    def _evaluate(self, positions, box_lengths, cw, marks, clock):
+        mark = (lambda name: marks.append((name, clock()))) if marks is not None else (lambda name: None)
         mark("start")
         positions, box = self._inputs(positions, box_lengths)
         if not np.isfinite(positions).all():
             # A blown-up run (the cell sort must not see NaN): NaN, like the CustomGBForce.
+            self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)
         n_cells = self._cells(box)
         with self._numba_threads():
             xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
             mark("cell_list")
-            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells, self._g, self._g_inverse)
+            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells)
             mark("density_pass")
             n = cw * (nsum + self._self_value)
             try:
@@ -154,10 +178,13 @@ class KernelDensityComputation(CellPairPass):
                 # NaN, as the CustomGBForce's expression gives, so that both
                 # backends fail alike (OpenMM stops on NaN coordinates and
                 # runner.run reports a SimulationBlowUp).
+                self.last_virial = np.full((3, 3), math.nan)
                 return math.nan, np.full(positions.shape, math.nan)
             mark("eos")
             forces = np.empty((self._n_chunks, len(n), 3))
-            _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces)
+            virials = np.empty((self._n_chunks, 3, 3))
+            _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces, virials)
+            self.last_virial = virials.sum(axis=0)  # fixed order over chunks
             mark("force_pass")
             forces = unsort_forces(forces, order)
             mark("reduce")

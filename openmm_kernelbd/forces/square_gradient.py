@@ -23,8 +23,9 @@ affine deformation of the box (``square_gradient_virial``; the tests check it
 against finite differences of the energy under box scaling).
 
 Computation: one compiled pass over a cell list (``cell_pass``'s pass 1,
-reused, caching each pair's displacement d), then a pass for the gradients
-and one for the forces over that cache, all in double precision with numba,
+reused, caching each pair's displacement d and w'/r), then a pass for the
+gradients and one for the forces and the virial ``sum_pairs d_a F_ij,b``
+(``last_virial`` [kJ/mol]) over that cache, all in double precision with numba,
 in fixed-order per-chunk buffers (results do not depend on the thread count).
 
 Why not a CustomGBForce: ``g_k`` is a vector per particle and
@@ -70,10 +71,9 @@ import openmm
 import openmm.unit as u
 
 from .. import units
-from ..box import state_edges
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, sort_into_cells, state_positions_and_edges, unsort_forces
 from .customgb import CW
 
 #: Internal unit of kappa_SG: kJ/mol nm^5 (molar), the SG energy per unit |grad n|^2 and volume.
@@ -106,57 +106,60 @@ def _sg_coefficients(kernel: PolynomialKernel, cutoff: float):
     return g, t
 
 
-# -- compiled passes over the pair cache (pair_v holds d = r_i - r_j) -------------
+# -- compiled passes over the pair cache (d = r_i - r_j and w'(r)/r per pair) -------------
 
 
 @jit(parallel=True)
-def _gradient_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coefficients, grads):
+def _gradient_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, grads):
     """``grads[c]`` = chunk c's share of ``sum_j (w'(r)/r) (r_i - r_j)`` per particle (sorted order)."""
     for c in numba.prange(chunk_first.shape[0] - 1):
         buffer = grads[c]
         buffer[:, :] = 0.0
+        cj, cv = pair_j[c], pair_v[c]
         for i in range(chunk_first[c], chunk_first[c + 1]):
             gx = 0.0
             gy = 0.0
             gz = 0.0
             for p in range(pair_first[i], pair_last[i]):
-                j = pair_j[c, p]
-                dx, dy, dz = pair_d[c, p, 0], pair_d[c, p, 1], pair_d[c, p, 2]
-                g = horner(g_coefficients, math.sqrt(dx * dx + dy * dy + dz * dz))
-                gx += g * dx
-                gy += g * dy
-                gz += g * dz
-                buffer[j, 0] -= g * dx
-                buffer[j, 1] -= g * dy
-                buffer[j, 2] -= g * dz
+                j = cj[p]
+                g = cv[p, 3]
+                ux, uy, uz = g * cv[p, 0], g * cv[p, 1], g * cv[p, 2]
+                gx += ux
+                gy += uy
+                gz += uz
+                buffer[j, 0] -= ux
+                buffer[j, 1] -= uy
+                buffer[j, 2] -= uz
             buffer[i, 0] += gx
             buffer[i, 1] += gy
             buffer[i, 2] += gz
 
 
 @jit(parallel=True)
-def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coefficients, t_coefficients, cw, dadg, dadn, forces):
-    """``forces[c]``: chunk c's share of ``F_ij = -Cw H(d)(c_i - c_j) - Cw (s_i + s_j)(w'/r) d``."""
+def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, t_coefficients, cw, dadg, dadn, forces, virials):
+    """``forces[c]``: chunk c's share of ``F_ij = -Cw H(d)(c_i - c_j) - Cw (s_i + s_j)(w'/r) d``,
+    and ``virials[c, a, b]``: its share of ``sum_pairs d_a F_ij,b`` (not symmetric: F_ij is not along d)."""
     for c in numba.prange(chunk_first.shape[0] - 1):
         buffer = forces[c]
         buffer[:, :] = 0.0
+        cj, cv = pair_j[c], pair_v[c]
+        w = np.zeros((3, 3))
         for i in range(chunk_first[c], chunk_first[c + 1]):
             fx = 0.0
             fy = 0.0
             fz = 0.0
             for p in range(pair_first[i], pair_last[i]):
-                j = pair_j[c, p]
-                dx, dy, dz = pair_d[c, p, 0], pair_d[c, p, 1], pair_d[c, p, 2]
+                j = cj[p]
+                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
                 r2 = dx * dx + dy * dy + dz * dz
-                r = math.sqrt(r2)
-                g = horner(g_coefficients, r)  # w'/r
+                g = cv[p, 3]  # w'/r
                 vx = dadg[i, 0] - dadg[j, 0]
                 vy = dadg[i, 1] - dadg[j, 1]
                 vz = dadg[i, 2] - dadg[j, 2]
                 # H v = (w'/r) v + (w'' - w'/r) dhat (dhat . v); the second part vanishes at r = 0.
                 radial = 0.0
                 if r2 > 0.0:
-                    radial = horner(t_coefficients, r) * (dx * vx + dy * vy + dz * vz) / r2
+                    radial = horner(t_coefficients, math.sqrt(r2)) * (dx * vx + dy * vy + dz * vz) / r2
                 scalar = (dadn[i] + dadn[j]) * g + radial
                 px = -cw * (g * vx + scalar * dx)
                 py = -cw * (g * vy + scalar * dy)
@@ -167,9 +170,19 @@ def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_d, g_coeffic
                 buffer[j, 0] -= px
                 buffer[j, 1] -= py
                 buffer[j, 2] -= pz
+                w[0, 0] += dx * px
+                w[0, 1] += dx * py
+                w[0, 2] += dx * pz
+                w[1, 0] += dy * px
+                w[1, 1] += dy * py
+                w[1, 2] += dy * pz
+                w[2, 0] += dz * px
+                w[2, 1] += dz * py
+                w[2, 2] += dz * pz
             buffer[i, 0] += fx
             buffer[i, 1] += fy
             buffer[i, 2] += fz
+        virials[c] = w
 
 
 # -- the computation -----------------------------------------------------------------
@@ -195,7 +208,8 @@ class SquareGradientComputation(CellPairPass):
             raise ValueError(f"kappa_sg is a float in kJ/mol nm^5, >= 0 (see kappa_sg_value), got {kappa_sg!r}")
         super().__init__(kernel, cutoff, threads)
         self.kappa_sg = float(kappa_sg)
-        self._g, self._t = _sg_coefficients(kernel, self.cutoff)
+        # w'/r comes from the pair cache; (w'' - w'/r) per pair from these coefficients.
+        _, self._t = _sg_coefficients(kernel, self.cutoff)
 
     def __getstate__(self):  # OpenMM pickles the computation: the settings, not the buffers
         return {"kernel": self.kernel, "cutoff": self.cutoff, "kappa_sg": self.kappa_sg, "threads": self.threads}
@@ -204,29 +218,31 @@ class SquareGradientComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
-        return self.energy_and_forces(positions, state_edges(state), state.getParameters()[CW])
+        positions, edges = state_positions_and_edges(state)
+        return self.energy_and_forces(positions, edges, state.getParameters()[CW])
 
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """A_SG [kJ/mol] and its forces (N, 3) [kJ/mol/nm] for ``positions`` [nm] in an orthorhombic box [nm]."""
         positions, box = self._inputs(positions, box_lengths)
         if not np.isfinite(positions).all():
+            self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)
         n_cells = self._cells(box)
         with self._numba_threads():
             xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
-            # Pass 1 with g = 1: the cache holds each pair's d = r_i - r_j.
-            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells, (1.0,), 0.0)
+            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells)
             n = cw * (nsum + self._self_value)
             grads = np.empty((self._n_chunks, len(n), 3))
-            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._g, grads)
+            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, grads)
             grad = cw * grads.sum(axis=0)  # fixed order over chunks
             square = np.einsum("ka,ka->k", grad, grad)
             energy = 0.5 * self.kappa_sg * float(np.sum(square / n))
             dadg = np.ascontiguousarray(self.kappa_sg * grad / n[:, None])
             dadn = -0.5 * self.kappa_sg * square / n**2
             forces = np.empty((self._n_chunks, len(n), 3))
-            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._g, self._t, float(cw), dadg, dadn, forces)
+            virials = np.empty((self._n_chunks, 3, 3))
+            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._t, float(cw), dadg, dadn, forces, virials)
+            self.last_virial = virials.sum(axis=0)  # fixed order over chunks
             forces = unsort_forces(forces, order)
         return energy, forces
 

@@ -1,0 +1,183 @@
+"""The numba EoS force call, this tree against an earlier commit, timed interleaved in one process.
+
+For each N (Table 1 HDPE melt, Nm = 32, kt_rm = 1, Nc = 128 by default, a
+uniform random configuration at the reference density) the script builds the
+``KernelDensityComputation`` of this tree and the one of ``--before`` (a git
+commit: its ``forces/cell_pass.py`` and ``forces/numba_eos.py`` are loaded
+from git as extra modules of this package, so both share everything else),
+then calls them alternately, ``--repeats`` times each, and reports the median
+and the minimum CPU time per call (``time.process_time``: on a shared machine
+the time the process was descheduled does not count; the minimum is the least
+disturbed call) and the wall-clock median, with each phase of the call
+(``profile``) and the ns per pair inside the kernel range (the pairs counted
+in the cache). On one thread unless ``--threads``.
+
+    python benchmarks/bench_pair_pass.py --before 7f2a828 --out docs/benchmarks/pair_pass
+    python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
+
+Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import importlib.util
+import os
+import statistics
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import numpy as np
+import openmm.unit as u
+
+import openmm_kernelbd.forces
+from openmm_kernelbd import KernelBDModel
+from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
+from openmm_kernelbd.provenance import describe_machine
+from openmm_kernelbd.scenes import hdpe_melt
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def load_before(commit: str):
+    """``KernelDensityComputation`` as it was at ``commit`` (its cell_pass and numba_eos from git)."""
+    names = {}
+    for module in ("cell_pass", "numba_eos"):
+        text = subprocess.run(
+            ["git", "show", f"{commit}:openmm_kernelbd/forces/{module}.py"],
+            cwd=REPOSITORY, check=True, capture_output=True, text=True,
+        ).stdout  # fmt: skip
+        text = text.replace("from .cell_pass import", "from .before_cell_pass import")
+        name = f"openmm_kernelbd.forces.before_{module}"
+        spec = importlib.util.spec_from_loader(name, loader=None)
+        module_object = importlib.util.module_from_spec(spec)
+        module_object.__package__ = "openmm_kernelbd.forces"
+        sys.modules[name] = module_object
+        exec(compile(text, f"<{commit}:{module}.py>", "exec"), module_object.__dict__)
+        names[module] = module_object
+    # Its profile() may predate the clock argument: give it the CPU clock through its time module.
+    names["numba_eos"].time = types.SimpleNamespace(perf_counter=time.process_time)
+    return names["numba_eos"].KernelDensityComputation
+
+
+def phase_profile(computation, positions, box, cw, repeats: int) -> dict:
+    """CPU seconds of each phase of one call (median over ``repeats``)."""
+    try:
+        return computation.profile(positions, box, cw, repeats=repeats, clock=time.process_time)
+    except TypeError:  # a computation from before the clock argument (load_before set its clock)
+        return computation.profile(positions, box, cw, repeats=repeats)
+
+
+def scene(n_particles: int, nc: int, seed: int = 1):
+    model = KernelBDModel(hdpe_melt(32, 1.0).fluid, n_neighbors=nc)
+    edge = model.box_length_for(n_particles).value_in_unit(u.nanometer)
+    positions = np.random.default_rng(seed).uniform(0.0, edge, (n_particles, 3))
+    return model, positions, np.full(3, edge)
+
+
+def cached_pairs(computation, positions, box) -> int:
+    """Pairs inside the kernel range, counted by a direct k-d tree search."""
+    from openmm_kernelbd.density import periodic_pairs
+
+    return len(periodic_pairs(positions, box, computation.cutoff)[0])
+
+
+def time_interleaved(computations: dict, positions, box, cw, repeats: int) -> dict:
+    """Per name: CPU seconds (list) and wall seconds (list) per call, the calls alternating between names."""
+    samples = {name: ([], []) for name in computations}
+    for computation in computations.values():
+        computation.energy_and_forces(positions, box, cw)  # compile / size the buffers
+    for _ in range(repeats):
+        for name, computation in computations.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            computation.energy_and_forces(positions, box, cw)
+            samples[name][0].append(time.process_time() - cpu)
+            samples[name][1].append(time.perf_counter() - wall)
+    return samples
+
+
+def run(sizes, nc, before, threads, repeats, out=print):
+    rows = []
+    variants = {"this tree": KernelDensityComputation}
+    if before:
+        variants = {f"before ({before})": load_before(before), **variants}
+    for n_particles in sizes:
+        model, positions, box = scene(n_particles, nc)
+        computations = {name: cls(model.fluid, model.kernel, model.rc, threads=threads) for name, cls in variants.items()}
+        pairs = cached_pairs(computations["this tree"], positions, box)
+        load = os.getloadavg()[0]
+        samples = time_interleaved(computations, positions, box, model.cw, repeats)
+        for name, computation in computations.items():
+            phases = phase_profile(computation, positions, box, model.cw, max(5, repeats // 2))
+            cpu, wall = samples[name]
+            row = {
+                "n": n_particles, "nc": nc, "variant": name, "threads": threads, "pairs": pairs,
+                "cpu_median_ms": 1e3 * statistics.median(cpu), "cpu_min_ms": 1e3 * min(cpu),
+                "wall_median_ms": 1e3 * statistics.median(wall),
+                "ns_per_pair_median": 1e9 * statistics.median(cpu) / pairs, "ns_per_pair_min": 1e9 * min(cpu) / pairs,
+                **{f"{phase}_ms": 1e3 * value for phase, value in phases.items()},
+                "load_before": load, "load_after": os.getloadavg()[0],
+            }  # fmt: skip
+            rows.append(row)
+            out(f"N = {n_particles}, {name}: {row['ns_per_pair_median']:.2f} ns/pair (min {row['ns_per_pair_min']:.2f}), load {load:.1f}")
+    return rows
+
+
+def markdown(rows, command, machine) -> str:
+    phases = [key for key in rows[0] if key.endswith("_ms") and not key.startswith(("cpu_", "wall_"))]
+    lines = [
+        "# The numba EoS force call: before and after, interleaved in one process",
+        "",
+        f"Made by `{command}` on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.",
+        "",
+        f"Machine: {machine}. Shared with other developers' jobs: the 1-min load average at the start and end"
+        " of each size is in the table (above the core count means the timings shared the cores).",
+        "",
+        "Scene: Table 1 HDPE melt (Nm = 32, kt_rm = 1), uniform random positions at the reference density;"
+        " one `energy_and_forces` call (cell list rebuilt, both passes, numpy EoS, forces back in particle order)."
+        " CPU time per call (`time.process_time`), the variants called alternately; pairs counted by a k-d tree.",
+        "",
+        "| N / Nc | variant | threads | pairs | CPU ms, median | CPU ms, min | wall ms, median | ns/pair, median | ns/pair, min | "
+        + " | ".join(p[:-3] + " ms" for p in phases) + " | load before / after |",
+        "|---|---|---|---|---|---|---|---|---|" + "---|" * len(phases) + "---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['n']} / {row['nc']} | {row['variant']} | {row['threads']} | {row['pairs']} | {row['cpu_median_ms']:.3f} | "
+            f"{row['cpu_min_ms']:.3f} | {row['wall_median_ms']:.3f} | {row['ns_per_pair_median']:.2f} | {row['ns_per_pair_min']:.2f} | "
+            + " | ".join(f"{row[p]:.3f}" for p in phases)
+            + f" | {row['load_before']:.1f} / {row['load_after']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
+    parser.add_argument("--nc", type=int, default=128)
+    parser.add_argument("--before", help="a git commit to time against (its cell_pass.py and numba_eos.py)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=40)
+    parser.add_argument("--out", type=Path, default=REPOSITORY / "docs" / "benchmarks" / "pair_pass")
+    parser.add_argument("--quick", action="store_true", help="N = 600, Nc = 32, 3 repeats, no before")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.sizes, args.nc, args.repeats, args.before = [600], 32, 3, None
+    command = "python benchmarks/bench_pair_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine()))
+    with open(args.out / "pair_pass.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
