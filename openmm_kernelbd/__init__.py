@@ -8,6 +8,7 @@ package and docs/theory.md for the equations.
 
 from .eos import EquationOfState, Helfand, SanchezLacombe
 from .fluid import Fluid
+from .forces.slip_springs import SlipSpringReporter, SlipSprings, slip_spring_pairs
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .model import BrownianDynamics, KernelBDModel, initial_positions
 from .reduced import ReducedUnits
@@ -26,6 +27,8 @@ __all__ = [
     "ReducedUnits",
     "SanchezLacombe",
     "SimulationBlowUp",
+    "SlipSpringReporter",
+    "SlipSprings",
     "StabilityGuard",
     "TimestepWarning",
     "critical_timestep",
@@ -34,6 +37,7 @@ __all__ = [
     "neighbors_from_cutoff",
     "run",
     "scene",
+    "slip_spring_pairs",
 ]
 
 __version__ = "0.1.0"

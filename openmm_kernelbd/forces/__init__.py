@@ -83,6 +83,7 @@ TERMS = {
     "square_gradient": TermKeyword(".square_gradient", "SquareGradient"),
     "chi": TermKeyword(".chi", "Chi", absent=0.0),
     "wall": TermKeyword(".wall", "FlatWall"),
+    "slip_springs": TermKeyword(".slip_springs", "SlipSprings"),
 }
 
 
