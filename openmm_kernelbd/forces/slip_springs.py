@@ -172,6 +172,8 @@ class SlipSprings(Term):
         state = simulation.context.getState(getPositions=True)
         positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
         box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+        if not np.isfinite(positions).all():
+            return  # a blow-up: the runner's guard reports it
         q = springs.hop_rate(simulation) * steps * simulation.integrator.getStepSize().value_in_unit(u.picosecond)
         springs.kmc_step(positions, box, q)
 

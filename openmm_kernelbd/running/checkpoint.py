@@ -4,7 +4,10 @@
 step count, and the integrator's and barostat's random-number state) to a
 temporary file in the same folder, syncs it and renames it over the old one,
 so a run killed at any moment leaves either the old or the new checkpoint,
-never a half-written one.
+never a half-written one. Terms with state of their own (``Term.state()``,
+e.g. the slip-springs' pairs and random generator) go to a sidecar file
+``<checkpoint>.terms`` (a pickle, written the same way before the checkpoint),
+and ``load_checkpoint`` restores them, so a resumed run is bit for bit.
 
 A killed run has usually gone on past its last checkpoint, so its state.csv
 and trajectory.dcd hold rows and frames the resumed run will write again.
@@ -18,25 +21,57 @@ header and writes at the file's end) continues the trajectory frame for frame.
 from __future__ import annotations
 
 import os
+import pickle
 import struct
 from pathlib import Path
 
 
-def save_checkpoint(simulation, path) -> None:
-    """Write ``simulation``'s checkpoint to ``path`` atomically (temporary file, fsync, rename)."""
-    path = Path(path)
+def _stateful_terms(simulation) -> list:
+    build = getattr(simulation.system, "kernelbd_build", None)
+    return [t for t in (build.terms if build is not None else ()) if t.state() is not None]
+
+
+def terms_path(path) -> Path:
+    """The sidecar file beside checkpoint ``path`` that holds the terms' own state."""
+    return Path(path).with_name(Path(path).name + ".terms")
+
+
+def _write_atomically(path: Path, write) -> None:
     temporary = path.with_name(path.name + ".tmp")
     with open(temporary, "wb") as handle:
-        simulation.saveCheckpoint(handle)
+        write(handle)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(temporary, path)
 
 
+def save_checkpoint(simulation, path) -> None:
+    """Write ``simulation``'s checkpoint to ``path`` atomically (temporary file, fsync, rename), terms' state beside it."""
+    path = Path(path)
+    terms = _stateful_terms(simulation)
+    if terms:  # first, so that a checkpoint never has an older sidecar than itself
+        states = {"step": simulation.currentStep, "states": [(t.name, t.state()) for t in terms]}
+        _write_atomically(terms_path(path), lambda handle: pickle.dump(states, handle))
+    _write_atomically(path, simulation.saveCheckpoint)
+
+
 def load_checkpoint(simulation, path) -> int:
-    """Load ``path`` into ``simulation``; returns the step it was saved at."""
+    """Load ``path`` into ``simulation`` (and its terms' state from the sidecar); returns the step it was saved at."""
     with open(path, "rb") as handle:
         simulation.loadCheckpoint(handle)
+    terms = _stateful_terms(simulation)
+    if terms:
+        sidecar = terms_path(path)
+        if not sidecar.exists():
+            raise FileNotFoundError(f"{sidecar} is missing: the model's {terms[0].name} keeps its state there, "
+                                    "and without it the resumed run cannot continue the same trajectory")
+        with open(sidecar, "rb") as handle:
+            saved = pickle.load(handle)
+        if saved["step"] != simulation.currentStep:
+            raise ValueError(f"{sidecar} was saved at step {saved['step']}, the checkpoint at {simulation.currentStep}")
+        by_name = dict(saved["states"])
+        for term in terms:
+            term.restore(by_name[term.name])
     return simulation.currentStep
 
 

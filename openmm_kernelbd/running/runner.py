@@ -10,7 +10,10 @@ unchanged.
 With ``checkpoint`` (a path) and ``checkpoint_interval`` (k steps), a
 checkpoint is saved atomically (``checkpoint.save_checkpoint``) whenever the
 step count is a multiple of k, and at the end, so a killed run resumes from
-at most k steps back (``checkpoint.resume``). In NPT, k must be a multiple of
+at most k steps back (``checkpoint.resume``). Terms with moves of their own
+(``Term.hop_interval``, e.g. slip-springs) get ``after_steps`` on every
+multiple of their interval, counted from step 0 so a resumed run moves on the
+same steps. In NPT, k must be a multiple of
 the barostat interval: OpenMM does not checkpoint the barostat's step counter.
 """
 
@@ -69,12 +72,17 @@ def run(
         raise ValueError(f"checkpoint_interval must be a positive int of steps, got {checkpoint_interval!r}")
     if checkpoint_interval is not None:
         _check_barostat_phase(simulation, checkpoint_interval)
+    build = getattr(simulation.system, "kernelbd_build", None)
+    movers = [t for t in (build.terms if build is not None else ()) if t.hop_interval]  # terms with moves of their own
     done = 0
+    since_check = 0
     with tqdm(total=n_steps, desc=description, unit="step", disable=not progress, mininterval=1.0) as bar:
         while done < n_steps:
             chunk = min(guard.interval, n_steps - done)
             if checkpoint_interval:
                 chunk = min(chunk, checkpoint_interval - simulation.currentStep % checkpoint_interval)
+            for term in movers:  # stop on every multiple of each term's interval, counted from step 0
+                chunk = min(chunk, term.hop_interval - simulation.currentStep % term.hop_interval)
             start = simulation.currentStep
             try:
                 simulation.step(chunk)
@@ -85,8 +93,15 @@ def run(
                     f"blow-up between steps {start} and {start + chunk}: the positions or the energy became NaN "
                     f"(OpenMM: {error}). Time step {guard.dynamics.dt:.4g} ps."
                 ) from error
-            guard.check(simulation.currentStep, _state(simulation))
+            for term in movers:
+                if simulation.currentStep % term.hop_interval == 0:
+                    term.after_steps(simulation, term.hop_interval)
             done += chunk
+            since_check += chunk
+            at_checkpoint = checkpoint_interval and (simulation.currentStep % checkpoint_interval == 0 or done == n_steps)
+            if since_check >= guard.interval or done == n_steps or at_checkpoint:  # the terms' stops add no state reads
+                guard.check(simulation.currentStep, _state(simulation))
+                since_check = 0
             bar.update(chunk)
-            if checkpoint_interval and (simulation.currentStep % checkpoint_interval == 0 or done == n_steps):
+            if at_checkpoint:
                 save_checkpoint(simulation, checkpoint)

@@ -1,0 +1,282 @@
+"""Slip-springs (openmm_kernelbd/forces/slip_springs.py, docs/theory-slip-springs.md).
+
+The kMC's move probabilities against a loop written from the theory document's rules; the
+one-spring kernel keeps z exp(-F/kT) on every pair exactly (detailed balance, cap included);
+the sampled springs against that kernel propagated exactly (chi-square on Poisson counts);
+the number against the activity; the force against finite differences; the pressure against
+-dE/dV on both backends; the runner's hops and a bit-for-bit resume from a checkpoint.
+"""
+
+import math
+
+import numpy as np
+import openmm.unit as u
+import pytest
+from scipy.stats import chi2
+
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, SlipSprings, StabilityGuard, critical_timestep, run, slip_spring_pairs
+from openmm_kernelbd.forces import slip_springs as ss
+from openmm_kernelbd.pressure import pressure_by_volume_scaling, pressure_tensor
+from openmm_kernelbd.running.checkpoint import load_checkpoint, terms_path
+from openmm_kernelbd.scenes import hdpe_melt
+from openmm_kernelbd.terms import TermNotSupported, build_of
+
+#: A p-value below this fails a chi-square test: one false failure in 10^4 runs.
+FALSE_ALARM = 1e-4
+
+# A tiny frozen system for the kMC: 3 chains of 4 beads in a 3 nm box, a^2 = 1 nm^2, R_att = 1.2 nm.
+CHAIN, N_BEADS, BOX, A2, R_ATT = 4, 12, np.array([3.0, 3.0, 3.0]), 1.0, 1.2
+
+
+def _positions(seed=5):
+    rng = np.random.default_rng(seed)
+    x = np.empty((N_BEADS, 3))
+    for c in range(N_BEADS // CHAIN):
+        x[c * CHAIN] = rng.uniform(0, 3, 3)
+        for k in range(1, CHAIN):
+            x[c * CHAIN + k] = x[c * CHAIN + k - 1] + rng.normal(0, 0.5, 3)
+    return x
+
+
+def _distance2(x, i, j):
+    d = x[i] - x[j]
+    d -= BOX * np.round(d / BOX)
+    return float(d @ d)
+
+
+def _twin_moves(x, pair, q, intrachain=False):
+    """The moves of one spring, written from the theory document: [(new pair or None for vacuum, probability)]."""
+    cap = math.log(1.0 / (4.0 * q))
+    f_now = 1.5 * _distance2(x, *pair) / A2
+    moves = []
+    for end in (0, 1):
+        bead, other = pair[end], pair[1 - end]
+        for step in (-1, 1):
+            target = bead + step
+            if target // CHAIN != bead // CHAIN:  # off the chain's end: into vacuum
+                if _distance2(x, bead, other) < R_ATT**2:
+                    moves.append((None, q * math.exp(min(f_now, cap))))
+                continue
+            same_chain = target // CHAIN == other // CHAIN
+            if target == other or (same_chain and not (intrachain and abs(target - other) >= 2)):
+                continue
+            f_new = 1.5 * _distance2(x, target, other) / A2
+            new = (target, other) if end == 0 else (other, target)
+            moves.append((new, q * math.exp(f_now) * min(1.0, math.exp(cap - max(f_now, f_new)))))
+    return moves
+
+
+def _allowed_pairs():
+    return [(i, j) for i in range(N_BEADS) for j in range(i + 1, N_BEADS) if i // CHAIN != j // CHAIN]
+
+
+def _twin_kernel(x, q, z):
+    """One spring's transition matrix over the allowed pairs (substochastic: the rest is destruction) and the
+    creation means per pair, from the twin."""
+    pairs = _allowed_pairs()
+    index = {p: k for k, p in enumerate(pairs)}
+    kernel = np.zeros((len(pairs), len(pairs)))
+    for k, p in enumerate(pairs):
+        for new, prob in _twin_moves(x, p, q):
+            if new is not None:
+                kernel[k, index[tuple(sorted(new))]] += prob
+        kernel[k, k] += 1.0 - sum(prob for _, prob in _twin_moves(x, p, q))
+    cap = math.log(1.0 / (4.0 * q))
+    creation = np.zeros(len(pairs))
+    for k, (i, j) in enumerate(pairs):
+        r2 = _distance2(x, i, j)
+        if r2 < R_ATT**2:
+            ends = sum(b % CHAIN in (0, CHAIN - 1) for b in (i, j))  # created from either end that is a chain end
+            creation[k] = ends * z * q * math.exp(min(0.0, cap - 1.5 * r2 / A2))
+    boltzmann = z * np.exp(-1.5 * np.array([_distance2(x, i, j) for i, j in pairs]) / A2)
+    return pairs, kernel, creation, boltzmann
+
+
+def test_move_probabilities_match_the_twin():
+    x, q = _positions(), 0.05
+    pairs = np.array(_allowed_pairs())
+    targets, probabilities, capped = ss.move_probabilities(pairs, x, BOX, CHAIN, A2, R_ATT, False, q, math.log(1 / (4 * q)))
+    assert capped.any() and (probabilities.sum(axis=1) <= 1.0 + 1e-12).all()  # the cap acts here; no spring overflows
+    for k, pair in enumerate(pairs):
+        order = lambda m: (m[0] is not None, m[0] or (), m[1])  # noqa: E731
+        got = sorted(((None if t[0] < 0 else tuple(int(b) for b in t), p) for t, p in zip(targets[k], probabilities[k]) if p > 0), key=order)
+        expected = sorted(_twin_moves(x, tuple(int(b) for b in pair), q), key=order)
+        assert [m[0] for m in got] == [m[0] for m in expected]
+        np.testing.assert_allclose([m[1] for m in got], [m[1] for m in expected], rtol=1e-13)
+
+
+def test_the_kernel_keeps_the_boltzmann_occupancy_exactly():
+    """Detailed balance, cap included: mu_p K_pq = mu_q K_qp and mu K + c = mu with mu = z exp(-F/kT)."""
+    pairs, kernel, creation, mu = _twin_kernel(_positions(), 0.05, 0.7)
+    flux = mu[:, None] * kernel
+    np.testing.assert_allclose(flux, flux.T, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(mu @ kernel + creation, mu, rtol=1e-12)
+    # the module's creation list gives the same means
+    born, means = ss.creation_probabilities(_positions(), BOX, CHAIN, A2, R_ATT, False, 0.7 * 0.05, math.log(5.0))
+    by_pair = np.zeros(len(pairs))
+    for (i, j), m in zip(born, means):
+        by_pair[pairs.index(tuple(sorted((int(i), int(j)))))] += m
+    np.testing.assert_allclose(by_pair, creation, rtol=1e-13)
+
+
+class _Frozen:
+    """A ``Springs`` on the tiny system without a Simulation (the kMC at fixed positions)."""
+
+    def __new__(cls, z, seed):
+        springs = object.__new__(ss.Springs)
+        springs.chain_length, springs.n_particles, springs.a2 = CHAIN, N_BEADS, A2
+        springs.attempt_radius, springs.intrachain, springs.activity = R_ATT, False, z
+        springs.pairs, springs.rng, springs.started = np.empty((0, 2), np.int64), np.random.default_rng(seed), True
+        springs.counts = {"hops": 0, "created": 0, "destroyed": 0, "capped": 0}
+        return springs
+
+
+def _chi_square_p(observed, expected):
+    """p-value of Poisson counts against their means, bins merged to means >= 5 (no constraint: dof = bins)."""
+    order = np.argsort(expected)
+    o, e, bins_o, bins_e = 0.0, 0.0, [], []
+    for k in order:
+        o, e = o + observed[k], e + expected[k]
+        if e >= 5.0:
+            bins_o.append(o), bins_e.append(e)
+            o, e = 0.0, 0.0
+    if e > 0:
+        bins_o[-1] += o
+        bins_e[-1] += e
+    bins_o, bins_e = np.array(bins_o), np.array(bins_e)
+    return chi2.sf(np.sum((bins_o - bins_e) ** 2 / bins_e), len(bins_e))
+
+
+def _counts(springs, pairs):
+    index = {p: k for k, p in enumerate(pairs)}
+    counts = np.zeros(len(pairs))
+    for i, j in springs.pairs:
+        counts[index[tuple(sorted((int(i), int(j))))]] += 1
+    return counts
+
+
+def test_sampled_springs_follow_the_kernel_and_reach_the_activity():
+    """From no springs, the count on each pair after T kMC steps is Poisson with mean sum_{t<T} c K^t (the
+    springs are independent); chi-square after 30 and 600 steps, and the total number within 4 sigma of its
+    mean after 600 steps, by then within 1 % of z sum exp(-F/kT) (the exact kernel test shows it is the limit)."""
+    x, q, z = _positions(), 0.05, 60.0
+    pairs, kernel, creation, mu = _twin_kernel(x, q, z)
+    springs = _Frozen(z, seed=11)
+    mean = np.zeros(len(pairs))
+    for step in range(1, 601):
+        springs.kmc_step(x, BOX, q)
+        mean = mean @ kernel + creation
+        if step == 30:
+            assert _chi_square_p(_counts(springs, pairs), mean) > FALSE_ALARM
+    assert mean.sum() == pytest.approx(mu.sum(), rel=0.01)  # 600 steps: the number has relaxed to the activity's
+    assert _chi_square_p(_counts(springs, pairs), mean) > FALSE_ALARM
+    assert abs(len(springs.pairs) - mean.sum()) < 4.0 * math.sqrt(mean.sum())
+    assert springs.counts["capped"] > 0 and springs.counts["destroyed"] > 0
+
+
+def test_spring_forces_are_minus_the_gradient_across_the_boundary():
+    x = _positions() % BOX
+    pairs = np.array([(0, 5), (3, 8), (11, 2), (0, 5)])  # two springs on one pair count twice
+    energy, forces = ss.spring_energy_and_forces(pairs, x, BOX, 7.0)
+    h = 1e-6
+    for k in (0, 3, 5, 11):
+        for a in range(3):
+            plus, minus = x.copy(), x.copy()
+            plus[k, a] += h
+            minus[k, a] -= h
+            numeric = -(ss.spring_energy_and_forces(pairs, plus, BOX, 7.0)[0] - ss.spring_energy_and_forces(pairs, minus, BOX, 7.0)[0]) / (2 * h)
+            assert forces[k, a] == pytest.approx(numeric, rel=1e-6, abs=1e-6)
+
+
+# -- in a Simulation ---------------------------------------------------------------------------
+
+N, NB, B = 240, 8, 2.0 * u.nanometer
+
+
+def _simulation(platform="Reference", backend="customgb", term=None, seed=3):
+    scene = hdpe_melt()
+    term = term or SlipSprings(mean_square_length=4.0 * u.nanometer**2, hop_interval=5)
+    model = KernelBDModel(scene.fluid, n_neighbors=32, slip_springs=term)
+    dt = 0.1 * critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction), bond_length=B)
+    dynamics = BrownianDynamics(timestep=dt, friction=scene.friction)
+    simulation = model.create_simulation(N, dynamics, platform=platform, backend=backend, chain_length=NB, bond_length=B, seed=seed)
+    return model, dynamics, simulation
+
+
+def test_slip_springs_need_chains_and_refuse_lammps(tmp_path):
+    from openmm_kernelbd.export import lammps
+
+    scene = hdpe_melt()
+    model = KernelBDModel(scene.fluid, n_neighbors=32, slip_springs=SlipSprings())
+    dynamics = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
+    with pytest.raises(ValueError, match="slip-springs .*needs chains: give chain_length= and bond_length="):
+        model.create_simulation(N, dynamics, platform="Reference")
+    with pytest.raises(ValueError, match="mean-square length must be positive and finite, got -1.0 nm"):
+        SlipSprings(mean_square_length=-1.0 * u.nanometer**2)
+    with pytest.raises(TypeError, match="mean_square_length"):
+        SlipSprings(mean_square_length=4.0)
+    _, dynamics, simulation = _simulation()
+    with pytest.raises(TermNotSupported, match="write_lammps cannot honour the model's slip-springs"):
+        lammps.write_lammps(simulation, build_of(simulation).model, dynamics, tmp_path)
+
+
+@pytest.mark.parametrize("platform,backend", [("Reference", "customgb"), ("CPU", "numba")])
+def test_the_pressure_counts_the_springs(platform, backend):
+    model, _, simulation = _simulation(platform, backend)
+    reference = pressure_by_volume_scaling(simulation.context, model)  # also starts the springs
+    assert len(slip_spring_pairs(simulation)) > 20
+    state = simulation.context.getState(getPositions=True)
+    x = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+    box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+    build = build_of(simulation)
+    assert np.trace(pressure_tensor(build, x, box)) / 3 == pytest.approx(reference, rel=1e-6, abs=1e-6)
+    part = np.trace(build.term(SlipSprings).virial(build, x, box, model.cw)) / 3
+    assert abs(part) > 1e3 * 1e-6 * abs(reference)  # a part the check above resolves
+
+
+def test_the_number_of_springs_follows_the_activity():
+    """The first draw is Poisson with mean z sum_p exp(-F_p/kT) over the allowed pairs (4 sigma), and z,
+    set for M/(2 M_e) springs per chain in an ideal melt, gives that target on the random-walk start
+    within IDEAL_TOLERANCE."""
+    model, _, simulation = _simulation()
+    simulation.context.getState(getEnergy=True)  # the first force call draws the springs
+    state = simulation.context.getState(getPositions=True)
+    x = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+    box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+    springs = ss.live_springs(simulation)
+    i, j = np.triu_indices(N, 1)
+    keep = i // NB != j // NB
+    d = x[i[keep]] - x[j[keep]]
+    d -= box * np.round(d / box)
+    mean = springs.activity * float(np.sum(np.exp(-1.5 * np.einsum("pa,pa->p", d, d) / springs.a2)))
+    assert abs(len(slip_spring_pairs(simulation)) - mean) < 4.0 * math.sqrt(mean)
+    target = 0.5 * N * model.fluid.mass / build_of(simulation).term(SlipSprings).entanglement_mass
+    assert mean == pytest.approx(target, rel=IDEAL_TOLERANCE)
+
+
+#: The ideal-melt count of pairs misses the random-walk start's excluded close pairs
+#: (chains.MIN_START_SEPARATION) and its finite-sample fluctuation of sum exp(-F) over 240 beads
+#: (a few per cent, measured 1-2 %).
+IDEAL_TOLERANCE = 0.05
+
+
+def _run_from(simulation, model, dynamics, steps, **options):
+    run(simulation, steps, StabilityGuard(model, dynamics, interval=20), progress=False, **options)
+    state = simulation.context.getState(getPositions=True)
+    return state.getPositions(asNumpy=True).value_in_unit(u.nanometer), slip_spring_pairs(simulation)
+
+
+def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
+    """Run 60 steps; rebuild, load the step-30 checkpoint and run 30: the same positions and springs to the bit."""
+    model, dynamics, first = _simulation()
+    path = tmp_path / "c.chk"
+    _run_from(first, model, dynamics, 30, checkpoint=path, checkpoint_interval=30)
+    assert terms_path(path).exists()
+    positions, pairs = _run_from(first, model, dynamics, 30)
+    springs = ss.live_springs(first)
+    assert springs.counts["hops"] > 0 and springs.counts["created"] + springs.counts["destroyed"] > 0
+    _, _, second = _simulation(term=model.term("slip_springs"), seed=99)  # other start and seed: all from the files
+    assert load_checkpoint(second, path) == 30
+    again_positions, again_pairs = _run_from(second, model, dynamics, 30)
+    assert np.array_equal(pairs, again_pairs)
+    assert np.array_equal(positions, again_positions)
