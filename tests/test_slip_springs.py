@@ -111,11 +111,15 @@ def test_the_kernel_keeps_the_boltzmann_occupancy_exactly():
     flux = mu[:, None] * kernel
     np.testing.assert_allclose(flux, flux.T, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(mu @ kernel + creation, mu, rtol=1e-12)
-    # the module's creation list gives the same means
-    born, means = ss.creation_probabilities(_positions(), BOX, CHAIN, A2, R_ATT, False, 0.7 * 0.05, math.log(5.0))
+    # the module's creation means on every (chain end, bead) pair add up to the twin's
+    x, n = _positions(), N_BEADS
+    first = np.repeat(ss.chain_ends(n, CHAIN), n)
+    second = np.tile(np.arange(n), 2 * n // CHAIN)
+    means = ss.creation_means(first, second, x, BOX, CHAIN, A2, R_ATT, False, 0.7 * 0.05, math.log(5.0))
     by_pair = np.zeros(len(pairs))
-    for (i, j), m in zip(born, means):
-        by_pair[pairs.index(tuple(sorted((int(i), int(j)))))] += m
+    for i, j, m in zip(first, second, means):
+        if m > 0:
+            by_pair[pairs.index(tuple(sorted((int(i), int(j)))))] += m
     np.testing.assert_allclose(by_pair, creation, rtol=1e-13)
 
 

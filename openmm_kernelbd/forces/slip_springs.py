@@ -20,7 +20,8 @@ below; in short:
   below 1/4 each, so no renormalisation ever breaks detailed balance.
 - Each chain end e creates, for every bead j within R_att that it may join,
   Poisson(``z q min(1, exp((F_cap - F_ej)/kT))``) springs (e, j); z is the
-  activity.
+  activity. They are drawn by thinning uniform proposals (``draw_creations``),
+  so no neighbour search is needed.
 - The springs are then an ideal gas on the pairs of beads: at fixed positions
   the number on each allowed pair p is exactly Poisson with mean
   ``z exp(-F_p/kT)``, and the joint equilibrium with the beads is
@@ -251,7 +252,9 @@ class Springs:
         from scipy.spatial import cKDTree
 
         reach = math.sqrt(2.0 * INITIAL_FREE_ENERGY_RANGE * self.a2 / 3.0)  # cKDTree measures minimum images at any range
-        tree = cKDTree(np.mod(positions, box) % box, boxsize=box)
+        wrapped = np.mod(positions, box)
+        wrapped[wrapped >= box] = 0.0  # mod can round up to exactly the box length
+        tree = cKDTree(wrapped, boxsize=box)
         pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.int64)
         pairs = pairs[allowed_pairs(pairs[:, 0], pairs[:, 1], self.chain_length, self.intrachain)]
         d = minimum_image(positions[pairs[:, 0]] - positions[pairs[:, 1]], box)
@@ -282,9 +285,8 @@ class Springs:
         pairs[rows[~vacuum]] = new[~vacuum]
         keep = np.ones(len(pairs), dtype=bool)
         keep[rows[vacuum]] = False
-        born_pairs, born_p = creation_probabilities(positions, box, self.chain_length, self.a2, self.attempt_radius,
-                                                    self.intrachain, self.activity * q, cap)
-        born = np.repeat(born_pairs, self.rng.poisson(born_p), axis=0)
+        born = draw_creations(self.rng, positions, box, self.chain_length, self.a2, self.attempt_radius, self.intrachain,
+                              self.activity * q, cap)
         self.counts["created"] += len(born)
         self.pairs = np.concatenate([pairs[keep], born])
 
@@ -382,24 +384,34 @@ def move_probabilities(pairs, positions, box, chain_length, a2, attempt_radius, 
     return targets, probabilities, capped
 
 
-def creation_probabilities(positions, box, chain_length, a2, attempt_radius, intrachain, zq, cap):
-    """Every (chain end, bead within R_att) pair that may get a spring, (K, 2), and its mean number of new springs."""
-    from scipy.spatial import cKDTree
+def chain_ends(n_particles: int, chain_length: int) -> np.ndarray:
+    return np.concatenate([np.arange(0, n_particles, chain_length), np.arange(chain_length - 1, n_particles, chain_length)])
 
-    n = len(positions)
-    ends = np.concatenate([np.arange(0, n, chain_length), np.arange(chain_length - 1, n, chain_length)])
-    wrapped = np.mod(positions, box) % box
-    tree = cKDTree(wrapped, boxsize=box)
-    found = tree.query_ball_point(wrapped[ends], attempt_radius)
-    first = np.repeat(ends, [len(f) for f in found])
-    second = np.concatenate([np.asarray(f, dtype=np.int64) for f in found]) if len(found) else np.empty(0, np.int64)
-    pairs = np.column_stack([first, second]).astype(np.int64)
-    pairs = pairs[allowed_pairs(pairs[:, 0], pairs[:, 1], chain_length, intrachain)]
-    d = minimum_image(positions[pairs[:, 0]] - positions[pairs[:, 1]], box)
+
+def creation_means(first, second, positions, box, chain_length, a2, attempt_radius, intrachain, zq, cap):
+    """Mean number of springs created on (chain end ``first``, bead ``second``) in one kMC step:
+    ``z q min(1, exp((F_cap - F)/kT))`` for an allowed pair closer than R_att, else 0."""
+    d = minimum_image(positions[first] - positions[second], box)
     r2 = np.einsum("pa,pa->p", d, d)
-    inside = r2 < attempt_radius**2  # the ball's edge: the same strict test as the destruction's
-    pairs, r2 = pairs[inside], r2[inside]
-    return pairs, zq * np.exp(np.minimum(0.0, cap - free_energy(r2, a2)))
+    ok = allowed_pairs(first, second, chain_length, intrachain) & (r2 < attempt_radius**2)  # strict, as the destruction's
+    return np.where(ok, zq * np.exp(np.minimum(0.0, cap - free_energy(r2, a2))), 0.0)
+
+
+def draw_creations(rng, positions, box, chain_length, a2, attempt_radius, intrachain, zq, cap) -> np.ndarray:
+    """The springs created in one kMC step, (K, 2): Poisson(``creation_means``) on every (chain end, bead) pair.
+
+    Drawn by thinning, with no neighbour search: each chain end proposes Poisson(z q N) partners
+    uniformly among the N beads (so Poisson(z q) on each pair), and a proposal is kept with
+    probability ``creation_means / (z q)``; a thinned Poisson process is Poisson with the thinned mean.
+    """
+    n = len(positions)
+    ends = chain_ends(n, chain_length)
+    proposals = rng.poisson(zq * n, size=len(ends))
+    first = np.repeat(ends, proposals)
+    second = rng.integers(0, n, size=len(first))
+    keep = rng.random(len(first)) * zq < creation_means(first, second, positions, box, chain_length, a2, attempt_radius,
+                                                         intrachain, zq, cap)
+    return np.column_stack([first[keep], second[keep]]).astype(np.int64)
 
 
 def ideal_pair_sum(n_particles, chain_length, edges, a2, bond_length, intrachain) -> float:
