@@ -161,18 +161,18 @@ def _counts(springs, pairs):
 
 def test_sampled_springs_follow_the_kernel_and_reach_the_activity():
     """From no springs, the count on each pair after T kMC steps is Poisson with mean sum_{t<T} c K^t (the
-    springs are independent); chi-square after 30 and 600 steps, and the total number within 4 sigma of its
-    mean after 600 steps, by then within 1 % of z sum exp(-F/kT) (the exact kernel test shows it is the limit)."""
-    x, q, z = _positions(), 0.05, 60.0
+    springs are independent); chi-square after 30 and 300 steps, and the total number within 4 sigma of its
+    mean after 300 steps, by then within 1 % of z sum exp(-F/kT) (the exact kernel test shows it is the limit)."""
+    x, q, z = _positions(), 0.05, 600.0  # about 3500 springs: a 10 % error in the creation rate is 4 sigma
     pairs, kernel, creation, mu = _twin_kernel(x, q, z)
     springs = _Frozen(z, seed=11)
     mean = np.zeros(len(pairs))
-    for step in range(1, 601):
+    for step in range(1, 301):
         springs.kmc_step(x, BOX, q)
         mean = mean @ kernel + creation
         if step == 30:
             assert _chi_square_p(_counts(springs, pairs), mean) > FALSE_ALARM
-    assert mean.sum() == pytest.approx(mu.sum(), rel=0.01)  # 600 steps: the number has relaxed to the activity's
+    assert mean.sum() == pytest.approx(mu.sum(), rel=0.01)  # 300 steps: the number has relaxed to the activity's
     assert _chi_square_p(_counts(springs, pairs), mean) > FALSE_ALARM
     assert abs(len(springs.pairs) - mean.sum()) < 4.0 * math.sqrt(mean.sum())
     assert springs.counts["capped"] > 0 and springs.counts["destroyed"] > 0
@@ -284,3 +284,23 @@ def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
     again_positions, again_pairs = _run_from(second, model, dynamics, 30)
     assert np.array_equal(pairs, again_pairs)
     assert np.array_equal(positions, again_positions)
+
+
+def test_the_example_runs_quick(tmp_path):
+    """examples/slip_spring_melt.py --quick: both runs, the statics table, the MSDs and the plot."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "slip_spring_melt.py"
+    spec = importlib.util.spec_from_file_location("slip_spring_melt", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    with pytest.warns(UserWarning):  # block averages of a smoke run are short, and say so
+        module.main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    results = json.loads((tmp_path / "results.json").read_text())
+    for name in ("without", "with slip-springs"):
+        value, error = results["statics"][name]["ree2"]
+        assert math.isfinite(value) and error > 0
+    assert results["springs_per_chain"][0] > 0 and results["kmc_counts"]["hops"] > 0
+    assert (tmp_path / "msd.png").stat().st_size > 0 and "| <R_ee^2> [nm^2] |" in (tmp_path / "results.md").read_text()
