@@ -6,12 +6,13 @@ state turns that density into a free energy. See README.md for the map of the
 package and docs/theory.md for the equations.
 """
 
+from .analysis.rheology import stress_relaxation
 from .eos import EquationOfState, Helfand, SanchezLacombe
 from .fluid import Fluid
+from .forces.slip_springs import SlipSpringReporter, SlipSprings, slip_spring_pairs
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .model import BrownianDynamics, KernelBDModel, initial_positions
 from .reduced import ReducedUnits
-from .analysis.rheology import stress_relaxation
 from .running.runner import run
 from .running.stress import StressReporter
 from .scenes import scene
@@ -28,6 +29,8 @@ __all__ = [
     "ReducedUnits",
     "SanchezLacombe",
     "SimulationBlowUp",
+    "SlipSpringReporter",
+    "SlipSprings",
     "StabilityGuard",
     "StressReporter",
     "TimestepWarning",
@@ -37,6 +40,7 @@ __all__ = [
     "neighbors_from_cutoff",
     "run",
     "scene",
+    "slip_spring_pairs",
     "stress_relaxation",
 ]
 

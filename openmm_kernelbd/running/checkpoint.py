@@ -16,6 +16,12 @@ check the file against its manifest and raise ``CheckpointError`` naming the
 check that failed (and, for ``resume``, offering the previous checkpoint
 when that one verifies).
 
+Terms with state of their own (``Term.state()``, e.g. the slip-springs'
+pairs and random generator) go to a sidecar ``CHECKPOINT.terms`` (a pickle),
+written, verified (its size and checksum are in the manifest) and kept as
+``.prev`` together with the checkpoint; ``load_checkpoint`` restores them, so
+a resumed run is bit for bit.
+
 A killed run has usually gone on past its last checkpoint, so its state.csv
 and trajectory.dcd hold rows and frames the resumed run will write again.
 ``resume`` loads the checkpoint and cuts both files back to its step:
@@ -31,6 +37,7 @@ import hashlib
 import io
 import json
 import os
+import pickle
 import struct
 from pathlib import Path
 
@@ -54,6 +61,17 @@ def previous_path(path) -> Path:
     """Where the checkpoint before ``path``'s latest one is kept: ``path`` + '.prev'."""
     path = Path(path)
     return path.with_name(path.name + ".prev")
+
+
+def terms_path(path) -> Path:
+    """The sidecar beside checkpoint ``path`` holding the terms' own state: ``path`` + '.terms'."""
+    path = Path(path)
+    return path.with_name(path.name + ".terms")
+
+
+def _stateful_terms(simulation) -> list:
+    build = getattr(simulation.system, "kernelbd_build", None)
+    return [term for term in (build.terms if build is not None else ()) if term.state() is not None]
 
 
 def simulation_record(simulation) -> dict:
@@ -144,20 +162,31 @@ def save_checkpoint(simulation, path) -> None:
     data = buffer.getvalue()
     record = {"format": MANIFEST_FORMAT, "step": simulation.currentStep, "bytes": len(data),
               "sha256": hashlib.sha256(data).hexdigest(), "simulation": simulation_record(simulation)}
+    terms = _stateful_terms(simulation)
+    term_data = pickle.dumps([(term.name, term.state()) for term in terms]) if terms else None
+    if term_data is not None:
+        record["terms"] = {"bytes": len(term_data), "sha256": hashlib.sha256(term_data).hexdigest()}
     temporary, temporary_manifest = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".json.tmp")
+    temporary_terms = path.with_name(path.name + ".terms.tmp")
     try:
         _write_synced(temporary, data)
+        if term_data is not None:
+            _write_synced(temporary_terms, term_data)
         _write_synced(temporary_manifest, (json.dumps(record, indent=1) + "\n").encode())
         if temporary.read_bytes() != data:
             raise CheckpointError(f"the checkpoint written to {temporary} does not read back as written")
     except BaseException:
-        for leftover in (temporary, temporary_manifest):
+        for leftover in (temporary, temporary_manifest, temporary_terms):
             leftover.unlink(missing_ok=True)
         raise
     if _verifies(path) is not None:  # keep the last good one until the new one is in place
         os.replace(path, previous_path(path))
         os.replace(manifest_path(path), manifest_path(previous_path(path)))
+        if terms_path(path).exists():
+            os.replace(terms_path(path), terms_path(previous_path(path)))
     os.replace(temporary, path)
+    if term_data is not None:
+        os.replace(temporary_terms, terms_path(path))
     os.replace(temporary_manifest, manifest_path(path))
     _sync_folder(path.parent)
 
@@ -169,10 +198,29 @@ def load_checkpoint(simulation, path) -> int:
     or does not hold the step its manifest names.
     """
     data, record = read_verified(path)
+    terms = _stateful_terms(simulation)
+    states = _read_term_states(path, record) if terms else {}
     simulation.loadCheckpoint(io.BytesIO(data))
     if simulation.currentStep != int(record["step"]):
         raise CheckpointError(f"{path} holds step {simulation.currentStep}, its manifest says {record['step']}")
+    for term in terms:
+        if term.name not in states:
+            raise CheckpointError(f"{path} holds no state of the model's {term.name} (it was written without the term)")
+        term.restore(states[term.name])
     return simulation.currentStep
+
+
+def _read_term_states(path, record: dict) -> dict:
+    """The terms' states saved beside checkpoint ``path``, checked against its manifest: {term name: state}."""
+    sidecar, expected = terms_path(path), record.get("terms")
+    if expected is None:
+        raise CheckpointError(f"{path} was written without the terms' state that this model keeps ({sidecar.name})")
+    if not sidecar.exists():
+        raise CheckpointError(f"{sidecar} is missing: the model's terms keep their state there")
+    data = sidecar.read_bytes()
+    if len(data) != int(expected["bytes"]) or hashlib.sha256(data).hexdigest() != expected["sha256"]:
+        raise CheckpointError(f"{sidecar} failed the size or checksum check against {manifest_path(path).name}")
+    return dict(pickle.loads(data))
 
 
 def check_record(simulation, path) -> None:
