@@ -101,10 +101,7 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 #: Cycles known and owned elsewhere, each with who removes it. The test fails if one
 #: of them disappears too, so that its entry is deleted with the fix.
-KNOWN_CYCLES = {
-    # forces/chi.py <-> forces/chi_numba.py: the lead's term protocol (issue 20) removes it.
-    frozenset({"openmm_kernelbd.forces.chi", "openmm_kernelbd.forces.chi_numba"}),
-}
+KNOWN_CYCLES: set = set()  # none is left; a cycle that must stay for a while is listed here with its reason
 
 
 def test_the_package_has_no_import_cycle():
