@@ -36,3 +36,12 @@ def test_joint_calibration_compare(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "benchmarks" / "joint_calibration_compare.py"), "--dir", str(tmp_path)],
                    check=True, capture_output=True)
     assert "| W100t |" in (tmp_path / "compare.md").read_text()
+
+
+def test_chain_kernel_density_quick(tmp_path):
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "chain_kernel_density.py"), "--quick", "--out", str(tmp_path)],
+                   check=True, capture_output=True)
+    result = json.loads((tmp_path / "chain_kernel_density.json").read_text())
+    # the own-chain part is a positive share of the total, which includes the self term w(0)
+    chains = result["chains"]
+    assert 0.0 < chains["own_chain_over_n"][0] < chains["kernel_density_over_n"][0]
