@@ -434,7 +434,7 @@ class SmallBoxWarning(UserWarning):
 
 
 #: The smallest box edge [rc] measured free of box-size effects: the Table 1 melt at Nc = 64
-#: gives the same density root (0.05 %) and kappa (5-10 %) at 2.2, 2.4, 2.8, 3.3 and 4.0 rc
+#: gives the same density root (0.05 %) and kappa (5-10 %) at 2.2, 2.4, 2.8, 3.3 and 4.2 rc
 #: (docs/pressure_curvature/box_size.md); below it (down to the hard limit of 2 rc, where
 #: the cutoff reaches half the box) nothing was measured.
 SMALLEST_CHECKED_BOX = 2.2

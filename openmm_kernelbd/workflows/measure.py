@@ -515,8 +515,8 @@ def nvt_pressure_slope(
     import time
 
     # the pressure is -dE/dV of the whole System (pressure_by_volume_scaling), so every term
-    # is in it; unbonded Systems without species are built, so a term needing them is refused
-    check_needs(model.terms, "nvt_pressure_slope")
+    # is in it; Systems without species are built, so a term needing them is refused
+    check_needs(model.terms, "nvt_pressure_slope", chain_length=chain_length)
     if not (isinstance(steps, int) and steps >= 20 * sample_interval):
         raise ValueError(f"steps must be an int of at least {20 * sample_interval} (20 pressure samples), got {steps!r}")
     if not 0.0 < delta < 0.2:
