@@ -10,9 +10,14 @@ and the minimum CPU time per call (``time.process_time``: on a shared machine
 the time the process was descheduled does not count; the minimum is the least
 disturbed call) and the wall-clock median, with each phase of the call
 (``profile``) and the ns per pair inside the kernel range (the pairs counted
-in the cache). On one thread unless ``--threads``.
+by a k-d tree). On one thread unless ``--threads`` (several counts: each is
+timed, interleaved, which gives the 2-thread efficiency; for two threads the
+CPU time counts both, so compare wall times there). ``--locality`` adds this
+tree called on the same positions put in its cell order: what keeping
+OpenMM's particles sorted in space (a persistent permutation) could buy.
 
-    python benchmarks/bench_pair_pass.py --before 7f2a828 --out docs/benchmarks/pair_pass
+    python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
+    python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
 Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
@@ -87,44 +92,55 @@ def cached_pairs(computation, positions, box) -> int:
     return len(periodic_pairs(positions, box, computation.cutoff)[0])
 
 
-def time_interleaved(computations: dict, positions, box, cw, repeats: int) -> dict:
-    """Per name: CPU seconds (list) and wall seconds (list) per call, the calls alternating between names."""
-    samples = {name: ([], []) for name in computations}
-    for computation in computations.values():
-        computation.energy_and_forces(positions, box, cw)  # compile / size the buffers
-    for _ in range(repeats):
-        for name, computation in computations.items():
-            wall, cpu = time.perf_counter(), time.process_time()
-            computation.energy_and_forces(positions, box, cw)
-            samples[name][0].append(time.process_time() - cpu)
-            samples[name][1].append(time.perf_counter() - wall)
-    return samples
+def cell_order(computation, positions, box):
+    """The permutation that puts particles in the computation's cell order (what a persistent sort would keep)."""
+    from openmm_kernelbd.forces.cell_pass import sort_into_cells
+
+    return sort_into_cells(np.ascontiguousarray(positions), box, computation._cells(box))[3]
 
 
-def run(sizes, nc, before, threads, repeats, out=print):
+def run(sizes, nc, before, threads, repeats, locality=False, out=print):
     rows = []
-    variants = {"this tree": KernelDensityComputation}
+    classes = {"this tree": KernelDensityComputation}
     if before:
-        variants = {f"before ({before})": load_before(before), **variants}
+        classes = {f"before ({before})": load_before(before), **classes}
     for n_particles in sizes:
         model, positions, box = scene(n_particles, nc)
-        computations = {name: cls(model.fluid, model.kernel, model.rc, threads=threads) for name, cls in variants.items()}
-        pairs = cached_pairs(computations["this tree"], positions, box)
+        inputs = {"random order": positions}
+        if locality:
+            probe = KernelDensityComputation(model.fluid, model.kernel, model.rc)
+            inputs["cell order"] = positions[cell_order(probe, positions, box)]
+        variants = {}
+        for name, cls in classes.items():
+            for count in threads:
+                for order in inputs if name == "this tree" else ["random order"]:
+                    variants[(name, count, order)] = cls(model.fluid, model.kernel, model.rc, threads=count)
+        pairs = cached_pairs(variants[("this tree", threads[0], "random order")], positions, box)
         load = os.getloadavg()[0]
-        samples = time_interleaved(computations, positions, box, model.cw, repeats)
-        for name, computation in computations.items():
-            phases = phase_profile(computation, positions, box, model.cw, max(5, repeats // 2))
-            cpu, wall = samples[name]
+        samples = {key: ([], []) for key in variants}
+        for computation, key in zip(variants.values(), variants):
+            computation.energy_and_forces(inputs[key[2]], box, model.cw)  # compile / size the buffers
+        for _ in range(repeats):
+            for key, computation in variants.items():
+                wall, cpu = time.perf_counter(), time.process_time()
+                computation.energy_and_forces(inputs[key[2]], box, model.cw)
+                samples[key][0].append(time.process_time() - cpu)
+                samples[key][1].append(time.perf_counter() - wall)
+        for key, computation in variants.items():
+            name, count, order = key
+            phases = phase_profile(computation, inputs[order], box, model.cw, max(5, repeats // 2))
+            cpu, wall = samples[key]
             row = {
-                "n": n_particles, "nc": nc, "variant": name, "threads": threads, "pairs": pairs,
+                "n": n_particles, "nc": nc, "variant": name, "input": order, "threads": count, "pairs": pairs,
                 "cpu_median_ms": 1e3 * statistics.median(cpu), "cpu_min_ms": 1e3 * min(cpu),
-                "wall_median_ms": 1e3 * statistics.median(wall),
+                "wall_median_ms": 1e3 * statistics.median(wall), "wall_min_ms": 1e3 * min(wall),
                 "ns_per_pair_median": 1e9 * statistics.median(cpu) / pairs, "ns_per_pair_min": 1e9 * min(cpu) / pairs,
                 **{f"{phase}_ms": 1e3 * value for phase, value in phases.items()},
                 "load_before": load, "load_after": os.getloadavg()[0],
             }  # fmt: skip
             rows.append(row)
-            out(f"N = {n_particles}, {name}: {row['ns_per_pair_median']:.2f} ns/pair (min {row['ns_per_pair_min']:.2f}), load {load:.1f}")
+            out(f"N = {n_particles}, {name}, {order}, {count} thr: {row['ns_per_pair_median']:.2f} ns/pair CPU "
+                f"(min {row['ns_per_pair_min']:.2f}), wall median {row['wall_median_ms']:.2f} ms, load {load:.1f}")
     return rows
 
 
@@ -142,14 +158,14 @@ def markdown(rows, command, machine) -> str:
         " one `energy_and_forces` call (cell list rebuilt, both passes, numpy EoS, forces back in particle order)."
         " CPU time per call (`time.process_time`), the variants called alternately; pairs counted by a k-d tree.",
         "",
-        "| N / Nc | variant | threads | pairs | CPU ms, median | CPU ms, min | wall ms, median | ns/pair, median | ns/pair, min | "
+        "| N / Nc | variant | input | threads | pairs | CPU ms, median | CPU ms, min | wall ms, median | wall ms, min | ns/pair, median | ns/pair, min | "
         + " | ".join(p[:-3] + " ms" for p in phases) + " | load before / after |",
-        "|---|---|---|---|---|---|---|---|---|" + "---|" * len(phases) + "---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(phases) + "---|",
     ]
     for row in rows:
         lines.append(
-            f"| {row['n']} / {row['nc']} | {row['variant']} | {row['threads']} | {row['pairs']} | {row['cpu_median_ms']:.3f} | "
-            f"{row['cpu_min_ms']:.3f} | {row['wall_median_ms']:.3f} | {row['ns_per_pair_median']:.2f} | {row['ns_per_pair_min']:.2f} | "
+            f"| {row['n']} / {row['nc']} | {row['variant']} | {row['input']} | {row['threads']} | {row['pairs']} | {row['cpu_median_ms']:.3f} | "
+            f"{row['cpu_min_ms']:.3f} | {row['wall_median_ms']:.3f} | {row['wall_min_ms']:.3f} | {row['ns_per_pair_median']:.2f} | {row['ns_per_pair_min']:.2f} | "
             + " | ".join(f"{row[p]:.3f}" for p in phases)
             + f" | {row['load_before']:.1f} / {row['load_after']:.1f} |"
         )
@@ -161,15 +177,16 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--nc", type=int, default=128)
     parser.add_argument("--before", help="a git commit to time against (its cell_pass.py and numba_eos.py)")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="numba thread counts, each timed")
+    parser.add_argument("--locality", action="store_true", help="also time this tree on the positions put in cell order")
     parser.add_argument("--repeats", type=int, default=40)
     parser.add_argument("--out", type=Path, default=REPOSITORY / "docs" / "benchmarks" / "pair_pass")
     parser.add_argument("--quick", action="store_true", help="N = 600, Nc = 32, 3 repeats, no before")
     args = parser.parse_args(argv)
     if args.quick:
-        args.sizes, args.nc, args.repeats, args.before = [600], 32, 3, None
+        args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True
     command = "python benchmarks/bench_pair_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats)
+    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine()))
     with open(args.out / "pair_pass.csv", "w", newline="") as handle:

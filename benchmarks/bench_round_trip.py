@@ -1,16 +1,21 @@
 """What the PythonForce round trip costs per step, apart from the force's own work.
 
 N particles in a periodic box, OpenMM's CPU platform on one thread,
-BrownianIntegrator, timed in interleaved repeats (median and best ms per step):
+BrownianIntegrator, timed in interleaved repeats (median and best CPU ms per
+step, ``time.process_time``: on a shared machine the wall clock also counts
+the time the process waited for a core):
 
 - ``no force``: the System with no force at all (the integrator alone);
 - ``PythonForce, nothing read``: a PythonForce whose computation returns
   zero forces without touching the State (OpenMM's call into Python, the State
   it builds, the copy of the returned array back);
-- ``PythonForce, reads as the backend``: the same, but reading positions,
-  box and parameters as the numba computations do
+- ``PythonForce, reads as before``: the same, but reading positions, box and
+  parameters as the numba computations did before
   (``getPositions(asNumpy=True).value_in_unit(nm)``, ``state_edges``,
-  ``getParameters``).
+  ``getParameters``);
+- ``PythonForce, reads as the backend now``: reading them as they do now
+  (``cell_pass.state_positions_and_edges``: the positions copied into an
+  array kept between calls, no unit conversion of arrays in nm already).
 
 The differences are the round trip's two parts. Beside them, the State reads
 timed alone on a State (``getPositions(asNumpy=True)`` with and without the
@@ -34,17 +39,21 @@ import openmm
 import openmm.unit as u
 
 from openmm_kernelbd.box import state_edges
+from openmm_kernelbd.forces.cell_pass import state_positions_and_edges
 from openmm_kernelbd.provenance import describe_machine
 
 
 class _Zero:
     def __init__(self, n, read):
-        self.zeros, self.read = np.zeros((n, 3)), read
+        self.zeros, self.read, self.buffer = np.zeros((n, 3)), read, np.zeros((n, 3))
 
     def __call__(self, state):
-        if self.read:
+        if self.read == "unit conversions":
             state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
             state_edges(state)
+            state.getParameters()
+        elif self.read == "no copies":
+            state_positions_and_edges(state, self.buffer)
             state.getParameters()
         return 0.0, self.zeros
 
@@ -56,7 +65,8 @@ def context(n: int, kind: str, seed: int = 1) -> openmm.Context:
         system.addParticle(1.0)
     system.setDefaultPeriodicBoxVectors(openmm.Vec3(edge, 0, 0), openmm.Vec3(0, edge, 0), openmm.Vec3(0, 0, edge))
     if kind != "no force":
-        force = openmm.PythonForce(_Zero(n, kind.endswith("backend")), {"Cw": 1.0})
+        read = {"PythonForce, reads as before": "unit conversions", "PythonForce, reads as the backend now": "no copies"}.get(kind)
+        force = openmm.PythonForce(_Zero(n, read), {"Cw": 1.0})
         force.setUsesPeriodicBoundaryConditions(True)
         system.addForce(force)
     integrator = openmm.BrownianIntegrator(450.0, 10.0, 1e-4)
@@ -65,7 +75,7 @@ def context(n: int, kind: str, seed: int = 1) -> openmm.Context:
     return result
 
 
-KINDS = ("no force", "PythonForce, nothing read", "PythonForce, reads as the backend")
+KINDS = ("no force", "PythonForce, nothing read", "PythonForce, reads as before", "PythonForce, reads as the backend now")
 
 
 def run(sizes, repeats, seconds):
@@ -75,16 +85,16 @@ def run(sizes, repeats, seconds):
         steps = {}
         for kind, ctx in contexts.items():
             ctx.getIntegrator().step(3)
-            start = time.perf_counter()
+            start = time.process_time()
             ctx.getIntegrator().step(3)
-            steps[kind] = max(2, round(seconds / ((time.perf_counter() - start) / 3)))
+            steps[kind] = max(2, round(seconds / max(1e-6, (time.process_time() - start) / 3)))
         samples = {kind: [] for kind in KINDS}
         load = os.getloadavg()[0]
         for _ in range(repeats):
             for kind, ctx in contexts.items():
-                start = time.perf_counter()
+                start = time.process_time()
                 ctx.getIntegrator().step(steps[kind])
-                samples[kind].append((time.perf_counter() - start) / steps[kind])
+                samples[kind].append((time.process_time() - start) / steps[kind])
         state = contexts["no force"].getState(getPositions=True)
         reads = {
             "getPositions(asNumpy=True)": lambda: state.getPositions(asNumpy=True),
@@ -95,9 +105,9 @@ def run(sizes, repeats, seconds):
         for name, read in reads.items():
             times = []
             for _ in range(max(5, repeats)):
-                start = time.perf_counter()
+                start = time.process_time()
                 read()
-                times.append(time.perf_counter() - start)
+                times.append(time.process_time() - start)
             read_times[name] = statistics.median(times)
         rows.append({"n": n, "load": load, "load_after": os.getloadavg()[0],
                      **{kind: (statistics.median(v), min(v)) for kind, v in samples.items()}, "reads": read_times})
@@ -111,16 +121,17 @@ def markdown(rows, command) -> str:
         "",
         f"Made by `{command}`. Machine: {describe_machine()}; a shared machine (load below).",
         "",
-        "OpenMM CPU platform, 1 thread, BrownianIntegrator; ms per step, median (best) of interleaved repeats.",
+        "OpenMM CPU platform, 1 thread, BrownianIntegrator; CPU ms per step (`time.process_time`), median (best) of interleaved repeats.",
         "",
-        "| N | no force | PythonForce, nothing read | PythonForce, reads as the backend | round trip | of which the State reads | load before / after |",
-        "|---|---|---|---|---|---|---|",
+        "| N | " + " | ".join(KINDS) + " | round trip, before / now | of which the State reads, before / now | load before / after |",
+        "|---|" + "---|" * len(KINDS) + "---|---|---|",
     ]
     for row in rows:
-        base, empty, full = (row[k][0] * 1e3 for k in KINDS)
+        base, empty, before, now = (row[k][0] * 1e3 for k in KINDS)
         cells = " | ".join(f"{row[k][0] * 1e3:.3f} ({row[k][1] * 1e3:.3f})" for k in KINDS)
-        lines.append(f"| {row['n']} | {cells} | {full - base:.3f} | {full - empty:.3f} | {row['load']:.1f} / {row['load_after']:.1f} |")
-    lines += ["", "State reads alone, ms (median):", "", "| N | " + " | ".join(rows[0]["reads"]) + " |", "|---|" + "---|" * len(rows[0]["reads"])]
+        lines.append(f"| {row['n']} | {cells} | {before - base:.3f} / {now - base:.3f} | {before - empty:.3f} / {now - empty:.3f} | "
+                     f"{row['load']:.1f} / {row['load_after']:.1f} |")
+    lines += ["", "State reads alone, CPU ms (median):", "", "| N | " + " | ".join(rows[0]["reads"]) + " |", "|---|" + "---|" * len(rows[0]["reads"])]
     for row in rows:
         lines.append(f"| {row['n']} | " + " | ".join(f"{v * 1e3:.4f}" for v in row["reads"].values()) + " |")
     return "\n".join(lines) + "\n"

@@ -12,8 +12,8 @@ Micro-benchmarks compiled with numba, as the force passes are:
 - ``triad``: ``a[i] = b[i] + s c[i]`` for arrays in L1, L2, L3 and DRAM;
   24 bytes per element counted (the write-allocate read not counted).
 
-Each number is the best of ``--repeats`` timings (a shared machine only ever
-slows a micro-benchmark down), beside the median. Writes ``roofline.csv``
+Each number is the best of ``--repeats`` CPU-time measurements (a shared
+machine only ever slows a micro-benchmark down), beside the median. Writes ``roofline.csv``
 and a table ``roofline_peaks.md`` to --out (``docs/benchmarks``)::
 
     python benchmarks/roofline.py
@@ -73,11 +73,13 @@ def _triad(a, b, c, s, passes):
 
 
 def _best(function, repeats):
+    """Best and median CPU seconds of ``function()``: CPU time (``time.process_time``), so
+    that the time this process waits for a core on a shared machine is not counted."""
     samples = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         function()
-        samples.append(time.perf_counter() - start)
+        samples.append(time.process_time() - start)
     return min(samples), statistics.median(samples)
 
 
@@ -130,7 +132,7 @@ def main(argv=None) -> int:
         "# Peaks of this machine for numba-compiled loops",
         "",
         f"Made by `{command}`. Machine: {describe_machine()}; numba {numba.__version__}. "
-        f"Load average (1 min) {load_before:.1f} before, {os.getloadavg()[0]:.1f} after (a shared machine: best of {repeats}).",
+        f"Load average (1 min) {load_before:.1f} before, {os.getloadavg()[0]:.1f} after (a shared machine: CPU time, best of {repeats}).",
         "",
         "| kernel | working set, bytes | scalar, best | scalar, median | SIMD, best | SIMD, median | unit |",
         "|---|---|---|---|---|---|---|",

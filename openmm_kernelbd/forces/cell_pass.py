@@ -21,6 +21,7 @@ from contextlib import contextmanager
 
 import numba
 import numpy as np
+import openmm
 import openmm.unit as u
 
 from ..box import vector_edges
@@ -385,13 +386,26 @@ def _kernel_coefficients(kernel: PolynomialKernel, cutoff: float):
 def _in_nm(quantity) -> np.ndarray:
     """The numpy array of an OpenMM State's Quantity in nm, without a copy when it is in nm already."""
     # An OpenMM State returns nm; value_in_unit would still multiply by 1 and copy
-    # (measured: 48 against 15 us for 2000 positions, docs/benchmarks/round_trip.md).
+    # (docs/benchmarks/round_trip.md).
     return quantity._value if quantity.unit is u.nanometer else quantity.value_in_unit(u.nanometer)
 
 
-def state_positions_and_edges(state):
-    """Positions [nm], (N, 3), and the box edges [nm] of an OpenMM State (a triclinic box raises)."""
-    return _in_nm(state.getPositions(asNumpy=True)), vector_edges(_in_nm(state.getPeriodicBoxVectors(asNumpy=True)))
+def state_positions_and_edges(state, buffer: np.ndarray | None = None):
+    """Positions [nm], (N, 3), and the box edges [nm] of an OpenMM State (a triclinic box raises).
+
+    With ``buffer`` (an (N, 3) float array kept by the caller) the positions are
+    copied into it and it is returned: inside a PythonForce, filling a fresh
+    array cost 3.4 ms at N = 128 000 against 0.4 ms for a kept one (the first
+    touch of new pages; docs/benchmarks/round_trip.md). That uses the State's
+    ``_getVectorAsNumpy``, which OpenMM's own ``getPositions(asNumpy=True)``
+    calls; where it is missing, the public route is taken.
+    """
+    edges = vector_edges(_in_nm(state.getPeriodicBoxVectors(asNumpy=True)))
+    fill = getattr(state, "_getVectorAsNumpy", None)
+    if buffer is not None and fill is not None:
+        fill(openmm.State.Positions, buffer)
+        return buffer, edges
+    return _in_nm(state.getPositions(asNumpy=True)), edges
 
 
 class CellPairPass:
@@ -423,6 +437,7 @@ class CellPairPass:
         self._grid = None
         self._stencil = None
         self._allocate_cache(0)
+        self._positions = np.empty((0, 3))  # kept between calls: see state_positions_and_edges
         #: The configurational virial W_ab = sum over pairs of d_a F_b [kJ/mol] of the last
         #: force evaluation (None before the first): P_ab = (N kT delta_ab + W_ab)/V.
         self.last_virial = None
@@ -430,6 +445,14 @@ class CellPairPass:
     def _allocate_cache(self, slots: int) -> None:
         self._pair_j = np.empty((self._n_chunks, slots), dtype=np.uint32)
         self._pair_v = np.empty((self._n_chunks, slots, 4))
+
+    def _read(self, state):
+        """Positions [nm] (into the kept buffer) and box edges [nm] of the State OpenMM passes."""
+        if not hasattr(state, "_getNumParticles"):
+            return state_positions_and_edges(state)
+        if self._positions.shape[0] != state._getNumParticles():
+            self._positions = np.zeros((state._getNumParticles(), 3))
+        return state_positions_and_edges(state, self._positions)
 
     @staticmethod
     def _inputs(positions, box_lengths):

@@ -18,7 +18,7 @@ import numpy as np
 import openmm
 
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, state_positions_and_edges, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
 from .chi import CHI, FORCE_NAME, check_chi, chi_prefactor
 from .customgb import CW
 
@@ -94,7 +94,7 @@ class ChiComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions, edges = state_positions_and_edges(state)
+        positions, edges = self._read(state)
         parameters = state.getParameters()
         return self.energy_and_forces(positions, edges, parameters[CHI], parameters[CW])
 

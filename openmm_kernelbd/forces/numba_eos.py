@@ -38,7 +38,7 @@ import openmm
 
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
-from .cell_pass import CellPairPass, jit, sort_into_cells, state_positions_and_edges, unsort_forces
+from .cell_pass import CellPairPass, jit, sort_into_cells, unsort_forces
 from .customgb import CW
 
 
@@ -122,7 +122,7 @@ class KernelDensityComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions, edges = state_positions_and_edges(state)
+        positions, edges = self._read(state)
         return self.energy_and_forces(positions, edges, state.getParameters()[CW])
 
     def energy_and_forces(self, positions, box_lengths, cw: float):

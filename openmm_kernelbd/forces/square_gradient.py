@@ -73,7 +73,7 @@ import openmm.unit as u
 from .. import units
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, state_positions_and_edges, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
 from .customgb import CW
 
 #: Internal unit of kappa_SG: kJ/mol nm^5 (molar), the SG energy per unit |grad n|^2 and volume.
@@ -218,7 +218,7 @@ class SquareGradientComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions, edges = state_positions_and_edges(state)
+        positions, edges = self._read(state)
         return self.energy_and_forces(positions, edges, state.getParameters()[CW])
 
     def energy_and_forces(self, positions, box_lengths, cw: float):

@@ -1,0 +1,42 @@
+"""The CPU-performance benchmarks' --quick modes run and write their tables (docs/benchmarks/roofline.md)."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run(script, tmp_path, *extra):
+    subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / script), "--quick", "--out", str(tmp_path), *extra],
+        check=True, capture_output=True, text=True, cwd=REPO, timeout=300,
+    )  # fmt: skip
+
+
+def test_pair_pass_quick(tmp_path):
+    run("bench_pair_pass.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "pair_pass.csv")))
+    assert {row["input"] for row in rows} == {"random order", "cell order"}
+    for row in rows:
+        assert float(row["pairs"]) > 0 and float(row["ns_per_pair_min"]) > 0
+        assert float(row["cpu_min_ms"]) <= float(row["cpu_median_ms"])
+    assert "ns/pair" in (tmp_path / "pair_pass.md").read_text()
+
+
+def test_roofline_quick(tmp_path):
+    run("roofline.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "roofline.csv")))
+    assert {row["mode"] for row in rows} == {"scalar", "SIMD"}
+    assert all(float(row["best"]) > 0 for row in rows)
+    assert "GFLOP/s" in (tmp_path / "roofline_peaks.md").read_text()
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_round_trip_quick(tmp_path):
+    run("bench_round_trip.py", tmp_path)
+    table = (tmp_path / "round_trip.md").read_text()
+    assert "PythonForce, reads as the backend" in table and "| 500 |" in table
