@@ -1,4 +1,4 @@
-"""The chi term's numba twin: E_chi of ``chi.py`` over the shared cell pass, in an ``openmm.PythonForce``.
+"""The chi term's numba pass: E_chi of ``chi.py`` over the shared cell pass (``chi.chi_python_force`` wraps it).
 
 Pass 1 of ``cell_pass`` caches each pair's displacement d = r_i - r_j and
 w'(r)/r; one more compiled pass over that cache sums ``w(r)`` over the A-B
@@ -15,12 +15,10 @@ import math
 
 import numba
 import numpy as np
-import openmm
 
 from ..kernels import PolynomialKernel
 from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
-from .chi import CHI, FORCE_NAME, check_chi, chi_prefactor
-from .customgb import CW
+from .customgb import CHI, CW
 
 
 @jit(parallel=True)
@@ -119,13 +117,3 @@ class ChiComputation(CellPairPass):
         scale = chi * self.prefactor * cw
         self.last_virial = scale * virials.sum(axis=0)
         return scale * float(energies.sum()), scale * forces
-
-
-def chi_python_force(fluid, kernel: PolynomialKernel, cutoff: float, chi: float, species, cw: float = 1.0,
-                     threads: int | None = None) -> openmm.PythonForce:
-    """An ``openmm.PythonForce`` computing the same E_chi as ``chi.chi_force``, with numba in double precision."""
-    computation = ChiComputation(kernel, cutoff, species, chi_prefactor(fluid), threads)
-    force = openmm.PythonForce(computation, {CHI: check_chi(chi), CW: float(cw)})
-    force.setName(FORCE_NAME)
-    force.setUsesPeriodicBoundaryConditions(True)
-    return force
