@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, state_positions_and_edges, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
 from .customgb import CHI, CW
 
 
@@ -92,7 +92,7 @@ class ChiComputation(CellPairPass):
         self.__init__(**state)
 
     def __call__(self, state):
-        positions, edges = state_positions_and_edges(state)
+        positions, edges = self._read(state)
         parameters = state.getParameters()
         return self.energy_and_forces(positions, edges, parameters[CHI], parameters[CW])
 
