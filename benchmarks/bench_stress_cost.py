@@ -130,8 +130,8 @@ def main(argv=None):
         "",
         f"Goal (issue 22): <= 10 % of a step at interval 1. The numpy route "
         f"{'meets' if rows[0]['overhead_per_step'] <= 0.10 else 'does not meet'} it at interval 1; "
-        f"interval {next((r['interval'] for r in rows if r['overhead_per_step'] <= 0.10), 'none of those measured')} is the first "
-        "measured within 10 %.",
+        "first interval measured within 10 %: "
+        f"{next((str(r['interval']) for r in rows if r['overhead_per_step'] <= 0.10), 'none of ' + str(INTERVALS))}.",
     ]
     (args.out / "stress_cost.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -53,6 +53,8 @@ FIT_DECAY = 2.0
 BLOCKS = 10
 #: A lag is "past the fast decay" once the unbonded fluid's |G| is below this many of its errors.
 FAST_DECAY_SIGMAS = 2.0
+#: ... and stays there for this many consecutive lags (a factor ~1.5 in time at p = 16, m = 2).
+FAST_DECAY_LAGS = 5
 #: Lags compared with the Rouse form: where G_R is above this many errors of G (else only noise is compared).
 SIGNAL_SIGMAS = 3.0
 
@@ -154,8 +156,9 @@ def main(argv=None):
     dynamics = BrownianDynamics(timestep=args.dt_fraction * critical_timestep(model, probe, bond_length=args.b), friction=scene.friction)
     kT, dt = fluid.kT, dynamics.dt
     tau1 = float(rouse.relaxation_time(1, nb, b, dynamics.zeta, kT))
-    steps = int(round(args.tau1 * tau1 / dt / args.sample)) * args.sample
-    fluid_steps = int(round(args.fluid_tau1 * tau1 / dt / args.sample)) * args.sample
+    whole = args.sample * BLOCKS  # whole blocks of samples
+    steps = int(round(args.tau1 * tau1 / dt / whole)) * whole
+    fluid_steps = int(round(args.fluid_tau1 * tau1 / dt / whole)) * whole
     equilibration = int(round(args.equilibration_tau1 * tau1 / dt))
     box = model.box_length_for(n).value_in_unit(unit.nanometer)
     volume = float(box**3)
@@ -173,11 +176,12 @@ def main(argv=None):
     plateau = args.chains * kT / volume
     g_rouse = plateau * np.sum(np.exp(-2 * melt_g.times[:, None] / tau_values), axis=1)
 
-    # past the fast decay: the first lag from which the fluid's G stays within its noise
+    # past the fast decay: the first lag from which the fluid's G is within its noise for FAST_DECAY_LAGS lags
+    # (a later single 2-sigma excursion is noise: 1 lag in 20 has one)
     n_common = min(len(fluid_g.times), len(melt_g.times))
     noisy = np.abs(fluid_g.G[:n_common]) < FAST_DECAY_SIGMAS * fluid_g.G_error[:n_common]
-    above = np.nonzero(~noisy)[0]
-    start = int(above[-1] + 1) if above.size else 0
+    runs = [i for i in range(n_common - FAST_DECAY_LAGS + 1) if noisy[i:i + FAST_DECAY_LAGS].all()]
+    start = runs[0] if runs else len(melt_g.times)
     compare = np.zeros(len(melt_g.times), dtype=bool)
     compare[start:] = g_rouse[start:] > SIGNAL_SIGMAS * melt_g.G_error[start:]
     z = (melt_g.G - g_rouse) / melt_g.G_error
@@ -237,8 +241,8 @@ def write_markdown(args, r, melt_g, g_rouse, compare, tau):
         "",
         f"Rouse form G_R(t) = (n_chains kT/V) sum_p exp(-2t/tau_p) with the measured tau_p; n_chains kT/V = "
         f"{r['plateau_kj_mol_nm3']:.5g} kJ/mol/nm^3 = {r['plateau_kj_mol_nm3'] * 1.6605390671738466e6 / 1e6:.4g} MPa.",
-        f"The unbonded fluid's G(t) is within {FAST_DECAY_SIGMAS:g} errors of zero from t = "
-        f"{fast / 1000 if fast is not None else float('nan'):.4g} ns on: the fast non-bonded decay ends there.",
+        f"The unbonded fluid's G(t) is within {FAST_DECAY_SIGMAS:g} errors of zero for {FAST_DECAY_LAGS} consecutive lags "
+        f"from t = {fast / 1000 if fast is not None else float('nan'):.4g} ns: the fast non-bonded decay ends there.",
         f"Past it, at the {r['compared_lags']} lags where G_R exceeds {SIGNAL_SIGMAS:g} errors of G: "
         f"mean ((G - G_R)/err)^2 = {r['mean_z2']:.3g}, largest |G - G_R|/err = {r['max_abs_z'] if r['max_abs_z'] is None else round(r['max_abs_z'], 2)} "
         "(neighbouring lags are correlated, so the mean is not a chi^2 of independent points).",

@@ -178,3 +178,17 @@ def test_the_isotropic_average_is_rotation_invariant():
     args = (1 * u.picosecond, 100 * u.nanometer**3, 300 * u.kelvin)
     np.testing.assert_allclose(stress_relaxation(rotated, *args, blocks=2).per_block,
                                stress_relaxation(p, *args, blocks=2).per_block, rtol=1e-9, atol=1e-12)
+
+
+def test_a_cut_off_last_block_is_left_out():
+    """StressReporter starts a new correlator every block; the run's last one, a few samples long, must not cut the lags."""
+    x = isotropic_stress(3 * 512 + 3, 5.0, 1.0, seed=6)
+    from openmm_kernelbd.analysis.rheology import new_correlator, stress_channels
+
+    channels = stress_channels(x)
+    correlators = [new_correlator().add_series(channels[i:i + 512]) for i in range(0, len(channels), 512)]
+    assert [c.samples for c in correlators] == [512, 512, 512, 3]
+    args = (1 * u.picosecond, 100 * u.nanometer**3, 300 * u.kelvin)
+    result = stress_relaxation(correlators, *args)
+    assert result.n_blocks == 3 and result.times[-1] >= 100
+    np.testing.assert_allclose(result.per_block, stress_relaxation(correlators[:3], *args).per_block)

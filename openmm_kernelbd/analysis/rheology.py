@@ -52,6 +52,8 @@ PASCAL_PER_KJ_MOL_NM3 = units.as_pressure(1.0).value_in_unit(u.pascal)
 COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 #: Weight of each stress channel (xy, xz, yz, N_1, N_2, N_3) in the isotropic average (module docstring).
 CHANNEL_WEIGHTS = np.array([1 / 5, 1 / 5, 1 / 5, 2 / 15, 2 / 15, 2 / 15])
+#: Correlators with fewer samples than this fraction of the longest one's are left out (a run's cut-off last block).
+SHORT_BLOCK = 0.5
 #: Fewest blocks for a standard error.
 MIN_BLOCKS = 2
 
@@ -194,7 +196,9 @@ def stress_relaxation(stress, dt, volume, temperature, *, blocks: int = 8, point
         sampled every ``dt`` (``StressReporter`` writes and ``read_stress``
         reads them); the array is cut into ``blocks`` blocks. Or the
         correlators a ``StressReporter`` fed on the fly
-        (``reporter.correlators``), one per block, or one per independent run.
+        (``reporter.correlators``), one per block, or one per independent run;
+        those with fewer than half the samples of the longest (the run's last,
+        cut-off block) are left out.
     dt : time Quantity
         Time between samples.
     volume : volume Quantity
@@ -211,6 +215,10 @@ def stress_relaxation(stress, dt, volume, temperature, *, blocks: int = 8, point
         raise ValueError(f"volume must be positive and finite, got {volume}")
     kT = units.R_KJ * units.positive(temperature, "temperature", units.temperature)
     correlators = _block_correlators(stress, blocks, points, averaging)
+    # a run's trailing block, cut short where the run ended, would limit every block's lags and weigh
+    # as much as a full one: blocks shorter than SHORT_BLOCK of the longest are left out
+    longest = max(c.samples for c in correlators)
+    correlators = [c for c in correlators if c.samples >= SHORT_BLOCK * longest]
     n_lags = min(len(c.lags()) for c in correlators)
     lags = correlators[0].lags()[:n_lags]
     if any(not np.array_equal(c.lags()[:n_lags], lags) for c in correlators):
