@@ -304,3 +304,21 @@ def test_the_example_runs_quick(tmp_path):
         assert math.isfinite(value) and error > 0
     assert results["springs_per_chain"][0] > 0 and results["kmc_counts"]["hops"] > 0
     assert (tmp_path / "msd.png").stat().st_size > 0 and "| <R_ee^2> [nm^2] |" in (tmp_path / "results.md").read_text()
+
+
+def test_the_reporter_writes_the_springs_beside_the_trajectory(tmp_path):
+    model, dynamics, simulation = _simulation()
+    path = tmp_path / "springs.txt"
+    simulation.reporters.append(ss.SlipSpringReporter(str(path), 7))  # reports fall between kMC steps (every 5)
+    run(simulation, 14, StabilityGuard(model, dynamics, interval=20), progress=False)
+    rows = [line.split() for line in path.read_text().splitlines()[1:]]
+    assert [int(r[0]) for r in rows] == [7, 14]
+    assert np.array_equal(np.array(rows[-1][2:], dtype=int).reshape(-1, 2), slip_spring_pairs(simulation))
+    assert int(rows[-1][1]) == len(slip_spring_pairs(simulation))
+
+
+def test_too_long_a_kmc_interval_is_refused():
+    model, dynamics, simulation = _simulation(term=SlipSprings(mean_square_length=4.0 * u.nanometer**2, hop_interval=5,
+                                                               hop_rate=1.0 / u.nanosecond * 1e3))
+    with pytest.raises(ValueError, match=r"hop probability per kMC step nu t = .* must be in \(0, 0.05\]: lower hop_interval"):
+        run(simulation, 5, StabilityGuard(model, dynamics), progress=False)

@@ -453,7 +453,9 @@ def slip_spring_pairs(simulation) -> np.ndarray:
 
 class SlipSpringReporter:
     """An OpenMM reporter writing the slip-springs every ``interval`` steps, one line per report:
-    ``step M i1 j1 i2 j2 ...`` (bead indices, 0-based, as in the topology)."""
+    ``step M i1 j1 i2 j2 ...`` (bead indices, 0-based, as in the topology). On a step that is also a kMC
+    step, the springs written are those that acted up to it (OpenMM reports inside ``step``, the runner
+    moves the springs after it)."""
 
     def __init__(self, file, interval: int):
         if not (isinstance(interval, int) and interval > 0):
