@@ -76,6 +76,8 @@ def main(argv=None):
     step_cpu = {name: statistics.median(v) for name, v in cpu.items()}
     step_wall = {name: statistics.median(v) for name, v in wall.items()}
     cost = step_cpu["with slip-springs"] / step_cpu["without"] - 1.0
+    block_costs = sorted(a / b - 1.0 for a, b in zip(cpu["with slip-springs"], cpu["without"]))  # per interleaved pair
+    spread = (block_costs[(3 * len(block_costs)) // 4] - block_costs[len(block_costs) // 4]) / 2.0
     wall_cost = step_wall["with slip-springs"] / step_wall["without"] - 1.0
 
     # the split: one force evaluation (numpy twin of the PythonForce) and one kMC step
@@ -116,18 +118,20 @@ def main(argv=None):
         lines.append(f"| {name} | {1e3 * step_cpu[name]:.3f} | {1e3 * step_wall[name]:.3f} |")
     lines += [
         "",
-        f"**Slip-springs cost {100 * cost:.1f} % of a step (CPU time; {100 * wall_cost:.1f} % in wall time).**",
+        f"**Slip-springs cost {100 * cost:.1f} % of a step (CPU time; {100 * wall_cost:.1f} % in wall time).** "
+        f"Half the interquartile range of the cost over the {args.repeats} interleaved pairs of blocks: {100 * spread:.1f} %.",
         "",
         "Split (CPU time, medians): one slip-spring force evaluation in numpy "
         f"{1e3 * force_t:.3f} ms ({100 * force_t / step_cpu['without']:.1f} % of a step without slip-springs); one kMC step "
         f"{1e3 * kmc_t:.3f} ms, i.e. {1e3 * kmc_t / term.hop_interval:.3f} ms per step at hop_interval {term.hop_interval} "
-        f"({100 * kmc_t / term.hop_interval / step_cpu['without']:.1f} %). The rest is the PythonForce's own call "
-        "overhead (a State handed to Python each step).",
+        f"({100 * kmc_t / term.hop_interval / step_cpu['without']:.1f} %); together "
+        f"{100 * (force_t + kmc_t / term.hop_interval) / step_cpu['without']:.1f} %, the cost without the PythonForce's own "
+        "call overhead (a State handed to Python each step) or the noise of the step medians.",
     ]
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / "bench_slip_springs.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    return {"cost": cost, "wall_cost": wall_cost, "force_ms": 1e3 * force_t, "kmc_ms": 1e3 * kmc_t}
+    return {"spread": spread, "cost": cost, "wall_cost": wall_cost, "force_ms": 1e3 * force_t, "kmc_ms": 1e3 * kmc_t}
 
 
 if __name__ == "__main__":

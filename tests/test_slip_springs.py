@@ -279,6 +279,7 @@ def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
     positions, pairs = _run_from(first, model, dynamics, 30)
     springs = ss.live_springs(first)
     assert springs.counts["hops"] > 0 and springs.counts["created"] + springs.counts["destroyed"] > 0
+    assert springs.nu == pytest.approx(model.fluid.kT / (dynamics.zeta * B.value_in_unit(u.nanometer) ** 2), rel=1e-12)  # kT/(zeta b^2)
     _, _, second = _simulation(term=model.term("slip_springs"), seed=99)  # other start and seed: all from the files
     assert load_checkpoint(second, path) == 30
     again_positions, again_pairs = _run_from(second, model, dynamics, 30)
@@ -322,3 +323,15 @@ def test_too_long_a_kmc_interval_is_refused():
                                                                hop_rate=1.0 / u.nanosecond * 1e3))
     with pytest.raises(ValueError, match=r"hop probability per kMC step nu t = .* must be in \(0, 0.05\]: lower hop_interval"):
         run(simulation, 5, StabilityGuard(model, dynamics), progress=False)
+
+
+def test_the_cost_benchmark_runs_quick(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bench_slip_springs
+
+    result = bench_slip_springs.main(["--quick", "--output", str(tmp_path)])
+    assert math.isfinite(result["cost"]) and result["force_ms"] > 0 and result["kmc_ms"] > 0
+    assert "Slip-springs cost" in (tmp_path / "bench_slip_springs.md").read_text()
