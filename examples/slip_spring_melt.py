@@ -15,7 +15,8 @@ thread. Then
 - the middle-bead MSD g1(t) and the chains' centre-of-mass MSD g3(t), and
   D_cm, with and without: slip-springs must slow both.
 
-Writes results.md, results.json and msd.png to --out::
+Writes results.md, results.json, msd.png and trajectories.npz (middle-bead and
+centre-of-mass positions of every frame, for re-analysis) to --out::
 
     NUMBA_NUM_THREADS=1 python examples/slip_spring_melt.py --out docs/rheology/slip_springs
     python examples/slip_spring_melt.py --quick --out /tmp/ss      # a smoke run
@@ -48,6 +49,8 @@ from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 
 #: Groups of chains for the errors of the MSD curves and D_cm.
 GROUPS = 10
+#: Lags, in units of tau_1, at which the MSDs with and without slip-springs are compared.
+LAG_FRACTIONS = (0.25, 0.5, 1.0)
 
 
 def parse(argv=None):
@@ -186,11 +189,15 @@ def main(argv=None):
     for key in ("g1", "g3"):
         lags, a, a_err = msd["with slip-springs"][key]
         _, c, c_err = msd["without"][key]
-        m = min(len(lags) // 2, max(1, int(round(tau1 / frame_ps))))
-        ratio = a[m] / c[m]
-        ratios[key] = {"lag_ns": lags[m] / 1e3, "ratio": ratio,
-                       "error": ratio * math.hypot(a_err[m] / a[m], c_err[m] / c[m])}
-    results["msd_ratio_at_tau1"] = ratios
+        ratios[key] = []
+        for fraction in LAG_FRACTIONS:  # of tau_1; the last lag used is half the run (enough time origins)
+            m = min(len(lags) // 2, max(1, int(round(fraction * tau1 / frame_ps))))
+            ratio = a[m] / c[m]
+            ratios[key].append({"lag_ns": lags[m] / 1e3, "ratio": ratio, "error": ratio * math.hypot(a_err[m] / a[m], c_err[m] / c[m])})
+    np.savez_compressed(args.out / "trajectories.npz", frame_ps=frame_ps, chain_length=nb,
+                        **{f"{key}_{name.replace(' ', '_').replace('-', '_')}": arr for name, (frames, *_rest) in runs.items()
+                           for key, arr in (("middle", frames[:, nb // 2::nb]), ("com", frames_com(frames, nb)))})
+    results["msd_ratio"] = ratios
     results["cpu_s"], results["wall_s"] = time.process_time() - cpu0, time.perf_counter() - wall0
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=_plain))
     plot(args.out / "msd.png", msd, tau1)
@@ -262,8 +269,15 @@ def write_markdown(path, r):
         f"{d['with slip-springs'][0]:.4g} +- {d['with slip-springs'][1]:.2g} (Rouse kT/(Nb zeta) = {r['d_rouse_nm2_per_ns']:.4g}); "
         "from the slope of g3 between tau_1 and half the run.",
         "",
-        "MSD with / without slip-springs at t = tau_1: "
-        + "; ".join(f"{k} {v['ratio']:.3f} +- {v['error']:.3f} (t = {v['lag_ns']:.3g} ns)" for k, v in r["msd_ratio_at_tau1"].items()),
+        "MSD with / without slip-springs (error from the 10 groups of chains of each run):",
+        "",
+        "| lag [ns] | g1 ratio | g3 ratio |",
+        "|---|---|---|",
+        *(f"| {g1['lag_ns']:.4g} | {g1['ratio']:.3f} +- {g1['error']:.3f} | {g3['ratio']:.3f} +- {g3['error']:.3f} |"
+          for g1, g3 in zip(r["msd_ratio"]["g1"], r["msd_ratio"]["g3"])),
+        "",
+        f"kMC moves whose probability the cap F_cap lowered: {r['kmc_counts']['capped'] / (r['kmc_counts']['hops'] + r['kmc_counts']['destroyed']):.1%} "
+        "of the moves made (theory doc, section 5).",
         "",
         "Errors: statics by block averaging over frames; MSDs and D_cm over 10 groups of chains.",
         "The prediction is first order in z (theory doc, statics); its error is the block error of z (A - <A>)(S - <S>).",

@@ -304,6 +304,7 @@ def test_the_example_runs_quick(tmp_path):
         value, error = results["statics"][name]["ree2"]
         assert math.isfinite(value) and error > 0
     assert results["springs_per_chain"][0] > 0 and results["kmc_counts"]["hops"] > 0
+    assert len(results["msd_ratio"]["g1"]) == 3 and (tmp_path / "trajectories.npz").exists()
     assert (tmp_path / "msd.png").stat().st_size > 0 and "| <R_ee^2> [nm^2] |" in (tmp_path / "results.md").read_text()
 
 
