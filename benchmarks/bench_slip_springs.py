@@ -9,7 +9,7 @@ interleaved blocks; the cost is ``t(with)/t(without) - 1`` from the medians of
 the process CPU time per step (the wall-clock medians beside). The split: one
 evaluation of the slip-spring force and one kMC step, each against one step::
 
-    python benchmarks/bench_slip_springs.py            # writes docs/rheology/slip_springs/bench_slip_springs.md
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_slip_springs.py   # writes docs/rheology/slip_springs/bench_slip_springs.md
     python benchmarks/bench_slip_springs.py --quick --output /tmp/bench
 """
 
@@ -31,6 +31,12 @@ from openmm_kernelbd.forces.slip_springs import live_springs, spring_energy_and_
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+
+
+def numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
 
 
 def simulations(n, nc, chain_length, seed=2):
@@ -58,7 +64,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.steps, args.repeats = 400, 20, 3
-    command = "python benchmarks/bench_slip_springs.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = (f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '(unset)')} python benchmarks/bench_slip_springs.py "
+               + " ".join(argv if argv is not None else sys.argv[1:]))
     sims, dynamics = simulations(args.particles, args.nc, 20)
     for model, simulation in sims.values():  # compile, start the springs
         run(simulation, 2 * args.steps, StabilityGuard(model, dynamics), progress=False)
@@ -108,7 +115,7 @@ def main(argv=None):
         f"Machine: {describe_machine()}; shared with other jobs (load average {load_before[0]:.2f} before, {load_after[0]:.2f} after).",
         f"System: Table 1 HDPE melt, Nm = 32, Nc = {args.nc:g}, {args.particles} particles in chains of 20, dt = {dynamics.dt:.4g} ps, "
         f"NVT; SlipSprings() defaults (hop_interval {term.hop_interval}), {n_springs} slip-springs "
-        f"({n_springs / (args.particles / 20):.3g} per chain) at the end. 1 OpenMM thread, 1 numba thread.",
+        f"({n_springs / (args.particles / 20):.3g} per chain) at the end. 1 OpenMM thread, {numba_threads()} numba thread(s).",
         f"Timing: {args.repeats} interleaved blocks of {args.steps} steps through `runner.run`, medians.",
         "",
         "| run | CPU ms/step | wall ms/step |",
