@@ -9,7 +9,7 @@ interleaved blocks; the cost is ``t(with)/t(without) - 1`` from the medians of
 the process CPU time per step (the wall-clock medians beside). The split: one
 evaluation of the slip-spring force and one kMC step, each against one step::
 
-    python benchmarks/bench_slip_springs.py            # writes docs/rheology/slip_springs/bench_slip_springs.md
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_slip_springs.py   # writes docs/rheology/slip_springs/bench_slip_springs.md
     python benchmarks/bench_slip_springs.py --quick --output /tmp/bench
 """
 
@@ -31,6 +31,12 @@ from openmm_kernelbd.forces.slip_springs import live_springs, spring_energy_and_
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
+
+
+def numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
 
 
 def simulations(n, nc, chain_length, seed=2):
@@ -58,7 +64,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.steps, args.repeats = 400, 20, 3
-    command = "python benchmarks/bench_slip_springs.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = (f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '(unset)')} python benchmarks/bench_slip_springs.py "
+               + " ".join(argv if argv is not None else sys.argv[1:]))
     sims, dynamics = simulations(args.particles, args.nc, 20)
     for model, simulation in sims.values():  # compile, start the springs
         run(simulation, 2 * args.steps, StabilityGuard(model, dynamics), progress=False)
@@ -76,6 +83,8 @@ def main(argv=None):
     step_cpu = {name: statistics.median(v) for name, v in cpu.items()}
     step_wall = {name: statistics.median(v) for name, v in wall.items()}
     cost = step_cpu["with slip-springs"] / step_cpu["without"] - 1.0
+    block_costs = sorted(a / b - 1.0 for a, b in zip(cpu["with slip-springs"], cpu["without"]))  # per interleaved pair
+    spread = (block_costs[(3 * len(block_costs)) // 4] - block_costs[len(block_costs) // 4]) / 2.0
     wall_cost = step_wall["with slip-springs"] / step_wall["without"] - 1.0
 
     # the split: one force evaluation (numpy twin of the PythonForce) and one kMC step
@@ -106,7 +115,7 @@ def main(argv=None):
         f"Machine: {describe_machine()}; shared with other jobs (load average {load_before[0]:.2f} before, {load_after[0]:.2f} after).",
         f"System: Table 1 HDPE melt, Nm = 32, Nc = {args.nc:g}, {args.particles} particles in chains of 20, dt = {dynamics.dt:.4g} ps, "
         f"NVT; SlipSprings() defaults (hop_interval {term.hop_interval}), {n_springs} slip-springs "
-        f"({n_springs / (args.particles / 20):.3g} per chain) at the end. 1 OpenMM thread, 1 numba thread.",
+        f"({n_springs / (args.particles / 20):.3g} per chain) at the end. 1 OpenMM thread, {numba_threads()} numba thread(s).",
         f"Timing: {args.repeats} interleaved blocks of {args.steps} steps through `runner.run`, medians.",
         "",
         "| run | CPU ms/step | wall ms/step |",
@@ -116,18 +125,20 @@ def main(argv=None):
         lines.append(f"| {name} | {1e3 * step_cpu[name]:.3f} | {1e3 * step_wall[name]:.3f} |")
     lines += [
         "",
-        f"**Slip-springs cost {100 * cost:.1f} % of a step (CPU time; {100 * wall_cost:.1f} % in wall time).**",
+        f"**Slip-springs cost {100 * cost:.1f} % of a step (CPU time; {100 * wall_cost:.1f} % in wall time).** "
+        f"Half the interquartile range of the cost over the {args.repeats} interleaved pairs of blocks: {100 * spread:.1f} %.",
         "",
         "Split (CPU time, medians): one slip-spring force evaluation in numpy "
         f"{1e3 * force_t:.3f} ms ({100 * force_t / step_cpu['without']:.1f} % of a step without slip-springs); one kMC step "
         f"{1e3 * kmc_t:.3f} ms, i.e. {1e3 * kmc_t / term.hop_interval:.3f} ms per step at hop_interval {term.hop_interval} "
-        f"({100 * kmc_t / term.hop_interval / step_cpu['without']:.1f} %). The rest is the PythonForce's own call "
-        "overhead (a State handed to Python each step).",
+        f"({100 * kmc_t / term.hop_interval / step_cpu['without']:.1f} %); together "
+        f"{100 * (force_t + kmc_t / term.hop_interval) / step_cpu['without']:.1f} %, the cost without the PythonForce's own "
+        "call overhead (a State handed to Python each step) or the noise of the step medians.",
     ]
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / "bench_slip_springs.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    return {"cost": cost, "wall_cost": wall_cost, "force_ms": 1e3 * force_t, "kmc_ms": 1e3 * kmc_t}
+    return {"spread": spread, "cost": cost, "wall_cost": wall_cost, "force_ms": 1e3 * force_t, "kmc_ms": 1e3 * kmc_t}
 
 
 if __name__ == "__main__":

@@ -279,6 +279,7 @@ def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
     positions, pairs = _run_from(first, model, dynamics, 30)
     springs = ss.live_springs(first)
     assert springs.counts["hops"] > 0 and springs.counts["created"] + springs.counts["destroyed"] > 0
+    assert springs.nu == pytest.approx(model.fluid.kT / (dynamics.zeta * B.value_in_unit(u.nanometer) ** 2), rel=1e-12)  # kT/(zeta b^2)
     _, _, second = _simulation(term=model.term("slip_springs"), seed=99)  # other start and seed: all from the files
     assert load_checkpoint(second, path) == 30
     again_positions, again_pairs = _run_from(second, model, dynamics, 30)
@@ -303,4 +304,35 @@ def test_the_example_runs_quick(tmp_path):
         value, error = results["statics"][name]["ree2"]
         assert math.isfinite(value) and error > 0
     assert results["springs_per_chain"][0] > 0 and results["kmc_counts"]["hops"] > 0
+    assert len(results["msd_ratio"]["g1"]) == 3 and (tmp_path / "trajectories.npz").exists()
     assert (tmp_path / "msd.png").stat().st_size > 0 and "| <R_ee^2> [nm^2] |" in (tmp_path / "results.md").read_text()
+
+
+def test_the_reporter_writes_the_springs_beside_the_trajectory(tmp_path):
+    model, dynamics, simulation = _simulation()
+    path = tmp_path / "springs.txt"
+    simulation.reporters.append(ss.SlipSpringReporter(str(path), 7))  # reports fall between kMC steps (every 5)
+    run(simulation, 14, StabilityGuard(model, dynamics, interval=20), progress=False)
+    rows = [line.split() for line in path.read_text().splitlines()[1:]]
+    assert [int(r[0]) for r in rows] == [7, 14]
+    assert np.array_equal(np.array(rows[-1][2:], dtype=int).reshape(-1, 2), slip_spring_pairs(simulation))
+    assert int(rows[-1][1]) == len(slip_spring_pairs(simulation))
+
+
+def test_too_long_a_kmc_interval_is_refused():
+    model, dynamics, simulation = _simulation(term=SlipSprings(mean_square_length=4.0 * u.nanometer**2, hop_interval=5,
+                                                               hop_rate=1.0 / u.nanosecond * 1e3))
+    with pytest.raises(ValueError, match=r"hop probability per kMC step nu t = .* must be in \(0, 0.05\]: lower hop_interval"):
+        run(simulation, 5, StabilityGuard(model, dynamics), progress=False)
+
+
+def test_the_cost_benchmark_runs_quick(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bench_slip_springs
+
+    result = bench_slip_springs.main(["--quick", "--output", str(tmp_path)])
+    assert math.isfinite(result["cost"]) and result["force_ms"] > 0 and result["kmc_ms"] > 0
+    assert "Slip-springs cost" in (tmp_path / "bench_slip_springs.md").read_text()
