@@ -97,7 +97,8 @@ def measure(repeats: int, scale: float) -> list[dict]:
     _sqrt(x, out, 1)
     best, median = _best(lambda: _sqrt(x, out, passes), repeats)
     rows.append({"kernel": "sqrt", "bytes": x.nbytes, "unit": "Gsqrt/s", "best": 1024 * passes / best / 1e9, "median": 1024 * passes / median / 1e9})
-    for label, elements in (("L1", 1024), ("L2", 16384), ("L3", 262144), ("DRAM", 16777216)):
+    sizes = (("L1", 1024), ("L2", 16384), ("L3", 262144), ("DRAM", 16777216))
+    for label, elements in sizes[:2] if scale < 1 else sizes:  # --quick: no 400 MB arrays
         a, b, c = np.zeros(elements), np.ones(elements), np.ones(elements)
         passes = max(1, int(scale * 4e7 / elements))
         _triad(a, b, c, 0.5, 1)
@@ -111,7 +112,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "benchmarks")
     parser.add_argument("--repeats", type=int, default=15)
-    parser.add_argument("--quick", action="store_true", help="1/50 of the work, 3 repeats")
+    parser.add_argument("--quick", action="store_true", help="1/50 of the work, 3 repeats, triads in L1 and L2 only")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     scale = 0.02 if args.quick else 1.0
