@@ -56,3 +56,20 @@ def test_permuted_input_gives_permuted_forces(term):
     assert np.max(np.abs(permuted_forces - forces[permutation])) <= ORDER_RTOL * scale
     assert permuted_energy == pytest.approx(energy, rel=ORDER_RTOL)
     assert np.max(np.abs(second.last_virial - first.last_virial)) <= ORDER_RTOL * np.max(np.abs(first.last_virial))
+
+
+def test_the_state_is_read_in_particle_order_into_the_kept_buffer():
+    import openmm.unit as u
+
+    from openmm_kernelbd.forces.cell_pass import state_positions_and_edges
+    from test_numba_virial import random_state
+
+    model, _, _ = cases()
+    positions, box, state = random_state(model, n_particles=50)
+    buffer = np.zeros((50, 3))
+    kept, edges = state_positions_and_edges(state, buffer)
+    public, public_edges = state_positions_and_edges(state)  # without a buffer: OpenMM's public route
+    assert kept is buffer
+    assert np.array_equal(kept, state.getPositions(asNumpy=True).value_in_unit(u.nanometer))
+    assert np.array_equal(public, kept) and np.allclose(kept, positions, rtol=0, atol=1e-12)
+    assert np.array_equal(edges, public_edges) and np.allclose(edges, box, rtol=1e-15)
