@@ -99,21 +99,9 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return components
 
 
-#: Cycles known and owned elsewhere, each with who removes it. The test fails if one
-#: of them disappears too, so that its entry is deleted with the fix.
-KNOWN_CYCLES = {
-    # forces/chi.py <-> forces/chi_numba.py: the lead's term protocol (issue 20) removes it.
-    frozenset({"openmm_kernelbd.forces.chi", "openmm_kernelbd.forces.chi_numba"}),
-}
-
-
 def test_the_package_has_no_import_cycle():
-    cycles = {frozenset(component) for component in find_cycles(import_graph())}
-    unexpected = cycles - KNOWN_CYCLES
-    assert not unexpected, "import cycles (imports inside functions count): " + "; ".join(
-        " <-> ".join(sorted(c)) for c in unexpected)
-    fixed = KNOWN_CYCLES - cycles
-    assert not fixed, f"these cycles are gone: delete them from KNOWN_CYCLES: {[sorted(c) for c in fixed]}"
+    cycles = find_cycles(import_graph())
+    assert not cycles, "import cycles (imports inside functions count): " + "; ".join(" <-> ".join(c) for c in cycles)
 
 
 #: Modules a force may not import, even lazily: forces sit below scenes, workflows and runs.

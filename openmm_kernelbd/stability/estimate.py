@@ -92,7 +92,7 @@ def critical_timestep(model, dynamics, number_density: float | None = None, *, b
             f"the EoS has no positive excess stiffness at {number_density:.6g} nm^-3 "
             f"(1/kappa_ex = {inverse_kappa!r} kJ/mol/nm^3): no stability bound"
         )
-    q, w_hat = kernel_transform(model.kernel)
+    q, w_hat = transform_grid(model.kernel)
     # per-particle stiffness of the density mode k = q/rc in units of the EoS's kappa_ex^-1/(n rc^2):
     # the EoS gives q^2 w^^2 (module docstring), each term adds its own bound
     unit = inverse_kappa / (number_density * model.rc**2)
