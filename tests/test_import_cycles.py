@@ -99,18 +99,9 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return components
 
 
-#: Cycles known and owned elsewhere, each with who removes it. The test fails if one
-#: of them disappears too, so that its entry is deleted with the fix.
-KNOWN_CYCLES: set = set()  # none is left; a cycle that must stay for a while is listed here with its reason
-
-
 def test_the_package_has_no_import_cycle():
-    cycles = {frozenset(component) for component in find_cycles(import_graph())}
-    unexpected = cycles - KNOWN_CYCLES
-    assert not unexpected, "import cycles (imports inside functions count): " + "; ".join(
-        " <-> ".join(sorted(c)) for c in unexpected)
-    fixed = KNOWN_CYCLES - cycles
-    assert not fixed, f"these cycles are gone: delete them from KNOWN_CYCLES: {[sorted(c) for c in fixed]}"
+    cycles = find_cycles(import_graph())
+    assert not cycles, "import cycles (imports inside functions count): " + "; ".join(" <-> ".join(c) for c in cycles)
 
 
 #: Modules a force may not import, even lazily: forces sit below scenes, workflows and runs.

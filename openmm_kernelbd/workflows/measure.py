@@ -32,11 +32,11 @@ import openmm.unit as u
 from tqdm.auto import tqdm
 
 from .. import analysis, units
-from ..kernels import kernel_transform
 from ..analysis import Estimate
 from ..analysis.pressure_line import PressureCurve
 from ..analysis.statistics import MIN_SERIES_LENGTH
 from ..forces.customgb import CW
+from ..kernels import kernel_transform
 from ..pressure import pressure_by_volume_scaling, pressure_tensor
 from ..running.checkpoint import resume as resume_from
 from ..running.reporters import KernelStateReporter
