@@ -25,7 +25,6 @@ Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import datetime
 import importlib.util
@@ -41,6 +40,7 @@ import numpy as np
 import openmm.unit as u
 
 import openmm_kernelbd.forces
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.provenance import describe_machine
@@ -173,15 +173,13 @@ def markdown(rows, command, machine) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "pair_pass", quick="N = 600, Nc = 32, 3 repeats, no before")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--nc", type=int, default=128)
     parser.add_argument("--before", help="a git commit to time against (its cell_pass.py and numba_eos.py)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="numba thread counts, each timed")
     parser.add_argument("--locality", action="store_true", help="also time this tree on the positions put in cell order")
     parser.add_argument("--repeats", type=int, default=40)
-    parser.add_argument("--out", type=Path, default=REPOSITORY / "docs" / "benchmarks" / "pair_pass")
-    parser.add_argument("--quick", action="store_true", help="N = 600, Nc = 32, 3 repeats, no before")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True

@@ -27,7 +27,6 @@ unit conversion). Writes ``round_trip.md`` to --out::
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
@@ -38,6 +37,7 @@ import numpy as np
 import openmm
 import openmm.unit as u
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd.box import state_edges
 from openmm_kernelbd.forces.cell_pass import state_positions_and_edges
 from openmm_kernelbd.provenance import describe_machine
@@ -138,12 +138,10 @@ def markdown(rows, command) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = script_parser(__doc__, out=Path(__file__).resolve().parents[1] / "docs" / "benchmarks", quick="N = 500, 3 short repeats")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000, 128000])
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--seconds", type=float, default=0.3, help="wall seconds per repeat")
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "benchmarks")
-    parser.add_argument("--quick", action="store_true", help="N = 500, 3 short repeats")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.repeats, args.seconds = [500], 3, 0.02

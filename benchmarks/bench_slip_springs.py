@@ -15,16 +15,15 @@ evaluation of the slip-spring force and one kMC step, each against one step::
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, SlipSprings, StabilityGuard, run, slip_spring_pairs
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length
 from openmm_kernelbd.forces.slip_springs import live_springs, spring_energy_and_forces
@@ -54,9 +53,7 @@ def simulations(n, nc, chain_length, seed=2):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--output", type=Path, default=Path("docs/rheology/slip_springs"))
+    parser = script_parser(__doc__, out="docs/rheology/slip_springs", out_flag="--output")
     parser.add_argument("--particles", type=int, default=4000)
     parser.add_argument("--nc", type=float, default=64.0)
     parser.add_argument("--steps", type=int, default=100, help="steps per timed block")

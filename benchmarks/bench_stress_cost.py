@@ -15,16 +15,15 @@ medians beside, for the load. The issue's goal: reporter cost at interval 1
 
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
@@ -33,9 +32,7 @@ INTERVALS = (1, 10, 100)
 
 
 def parse(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks"))
+    parser = script_parser(__doc__, out="docs/benchmarks")
     parser.add_argument("--particles", type=int, default=2000)
     parser.add_argument("--nc", type=float, default=128.0)
     parser.add_argument("--repeats", type=int, default=7)

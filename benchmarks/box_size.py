@@ -14,15 +14,14 @@ Rows go to box_size.jsonl as they finish (a rerun skips them); box_size.md is re
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
@@ -49,12 +48,10 @@ def measure(n, steps, seed):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="N = 150 and 300, 400 steps")
     parser.add_argument("--particles", type=int, nargs="+", default=list(PARTICLES))
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--quick", action="store_true", help="N = 150 and 300, 400 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.steps = [150, 300], 400

@@ -17,16 +17,15 @@ Writes chain_kernel_density.md and .json to --out.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
 from scipy.spatial import cKDTree
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, units
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length
 from openmm_kernelbd.pressure import pressure_by_volume_scaling
@@ -78,12 +77,10 @@ def one_run(model, dynamics, n_particles, density, steps, seed, chains):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="200 particles, 800 steps")
     parser.add_argument("--particles", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--density", type=float, default=0.93, help="n/n_ref of both runs")
-    parser.add_argument("--quick", action="store_true", help="200 particles, 800 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.steps = 200, 800

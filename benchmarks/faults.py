@@ -17,7 +17,6 @@ helper the SIGKILL cases start: ``kernelbd`` that SIGKILLs itself at STEP.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import os
@@ -37,6 +36,7 @@ import numpy as np
 import openmm
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, cli
 from openmm_kernelbd.forces.wall import FlatWall
 from openmm_kernelbd.provenance import describe_machine
@@ -524,9 +524,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--kill-at"]:
         return _kill_at(int(argv[1]), argv[2:])
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="only the fast cases")
-    parser.add_argument("--out", type=Path, default=None, help="write the table here (markdown)")
+    parser = script_parser(__doc__, out_help="write the table here (markdown)", quick="only the fast cases")
     args = parser.parse_args(argv)
     load = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="kernelbd-faults-") as work:

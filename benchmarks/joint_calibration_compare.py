@@ -10,10 +10,11 @@ before and after, and their difference in combined standard errors.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
+
+from openmm_kernelbd.scripting import script_parser
 from pathlib import Path
 
 
@@ -35,7 +36,7 @@ def fmt(pair, digits=4):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = script_parser(__doc__, quick=None)
     parser.add_argument("--dir", type=Path, default=Path("docs/joint_calibration"))
     args = parser.parse_args(argv)
     before, after = read(args.dir / "results_two_point_root.csv"), read(args.dir / "results.csv")

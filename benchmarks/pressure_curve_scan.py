@@ -16,18 +16,17 @@ Rows go to scan.jsonl as they finish (a rerun skips them); scan.md is rewritten 
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import mdtraj
 import numpy as np
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes, units
 from openmm_kernelbd.pressure import pressure_by_volume_scaling
 from openmm_kernelbd.provenance import describe_machine
@@ -89,14 +88,12 @@ def write_md(rows, out, command):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="W100t at Nc 64, two densities, 300 particles, 400 steps")
     parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
     parser.add_argument("--particles", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--dt-fraction", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=5)
-    parser.add_argument("--quick", action="store_true", help="W100t at Nc 64, two densities, 300 particles, 400 steps")
     args = parser.parse_args(argv)
     sets = {name: SETS[name] for name in args.sets}
     if args.quick:

@@ -21,16 +21,15 @@ resumes); roots.md is rewritten at the end.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, scenes, units
 from openmm_kernelbd.analysis import Estimate
 from openmm_kernelbd.analysis.pressure_line import PressureCurve
@@ -145,11 +144,9 @@ def write_md(rows, out, command):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="W100t at N = 300 with short runs")
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument("--seed", type=int, default=5)
-    parser.add_argument("--quick", action="store_true", help="W100t at N = 300 with short runs")
     parser.add_argument("--table-only", action="store_true", help="rewrite roots.md from roots.jsonl, run nothing")
     args = parser.parse_args(argv)
     cases = {name: CASES[name] for name in args.cases}

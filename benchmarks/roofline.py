@@ -30,6 +30,8 @@ import statistics
 import subprocess
 import sys
 import time
+
+from openmm_kernelbd.scripting import script_parser
 from pathlib import Path
 
 import numba
@@ -109,10 +111,8 @@ def measure(repeats: int, scale: float) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "benchmarks")
+    parser = script_parser(__doc__, out=Path(__file__).resolve().parents[1] / "docs" / "benchmarks", quick="1/50 of the work, 3 repeats, triads in L1 and L2 only")
     parser.add_argument("--repeats", type=int, default=15)
-    parser.add_argument("--quick", action="store_true", help="1/50 of the work, 3 repeats, triads in L1 and L2 only")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     scale = 0.02 if args.quick else 1.0

@@ -18,17 +18,16 @@ Writes sg_determinism.md and .json to --out.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import warnings
-from pathlib import Path
 
 import numba
 import numpy as np
 import openmm.unit as unit
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.forces.square_gradient import SquareGradientComputation
 from openmm_kernelbd.provenance import describe_machine
@@ -78,11 +77,9 @@ def trajectory(model, dynamics, n, steps, threads):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser = script_parser(__doc__, out_required=True, quick="300 particles, 50 steps")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--particles", type=int, default=N)
-    parser.add_argument("--quick", action="store_true", help="300 particles, 50 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.particles, args.steps = 300, 50

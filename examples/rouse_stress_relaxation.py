@@ -24,13 +24,11 @@ Writes results.md, results.json and g_of_t.png to --out.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -39,6 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep, stress_relaxation  # noqa: E402
 from openmm_kernelbd.analysis import Estimate  # noqa: E402
 from openmm_kernelbd.analysis import rouse  # noqa: E402
@@ -60,9 +59,7 @@ SIGNAL_SIGMAS = 3.0
 
 
 def parse(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a smoke run of seconds")
-    parser.add_argument("--out", type=Path, default=Path("docs/rheology"))
+    parser = script_parser(__doc__, out="docs/rheology", quick="a smoke run of seconds")
     parser.add_argument("--chains", type=int, default=50)
     parser.add_argument("--chain-length", type=int, default=10)
     parser.add_argument("--nc", type=float, default=64.0)

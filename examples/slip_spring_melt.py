@@ -24,13 +24,11 @@ centre-of-mass positions of every frame, for re-analysis) to --out::
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -39,6 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
+from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, SlipSprings, StabilityGuard, analysis, run  # noqa: E402
 from openmm_kernelbd.analysis import rouse  # noqa: E402
 from openmm_kernelbd.chains import polyethylene_r2_per_mass, strand_bond_length  # noqa: E402
@@ -54,9 +53,7 @@ LAG_FRACTIONS = (0.25, 0.5, 1.0)
 
 
 def parse(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a smoke run of seconds")
-    parser.add_argument("--out", type=Path, default=Path("docs/rheology/slip_springs"))
+    parser = script_parser(__doc__, out="docs/rheology/slip_springs", quick="a smoke run of seconds")
     parser.add_argument("--chains", type=int, default=100)
     parser.add_argument("--chain-length", type=int, default=20)
     parser.add_argument("--tau1", type=float, default=3.0, help="run length in Rouse times tau_1 (of the chains without slip-springs)")
