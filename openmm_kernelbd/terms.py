@@ -16,7 +16,9 @@ is a ``Term``: an object that knows
 
 ``KernelBDModel`` holds a tuple of terms; the keyword that makes each one
 (``square_gradient=``, ``chi=``, ...) is registered in ``forces.TERMS``, so
-the builder and the workflows never learn a term's name. A workflow that
+the builder and the workflows never learn a term's name (as openmm-ml's
+``MLPotential`` finds its implementations through a registry of names, and
+openmmtools' composable states each apply themselves to a System). A workflow that
 cannot honour a term calls ``require`` before anything runs, and the
 ``TermNotSupported`` error names the term and the workflow. A method a term
 does not override is a capability it lacks (``supports``).
