@@ -125,6 +125,9 @@ class KernelBDModel:
     wall : forces.wall.FlatWall, optional
         A flat solid wall normal to z (``forces.wall``), added to every System
         as a ``CustomExternalForce`` when given; None (the default) adds none.
+    slip_springs : forces.slip_springs.SlipSprings, optional
+        Slip-springs between chains (``forces.slip_springs``, docs/theory-slip-springs.md);
+        they need chains (``create_system(..., chain_length=, bond_length=)``).
     """
 
     def __init__(self, fluid: Fluid, *, n_neighbors=None, cutoff=None, cw: float = 1.0, kernel: PolynomialKernel = LUCY,
@@ -270,15 +273,15 @@ class KernelBDModel:
         built by ``backend`` (a name in ``forces.BACKENDS``: 'customgb', the
         CustomGBForce, every platform; 'numba', compiled CPU kernels in an
         ``openmm.PythonForce`` on ``threads`` numba threads, None: numba's
-        default), and the opt-in terms the model asks for: the square-gradient
-        force when ``square_gradient`` was given; with ``chain_length`` Nb > 1,
-        the entropic springs (``chains``) that join the particles into
+        default), and the forces of every term (``terms.Term.forces``): the
+        model's (``model.terms``) and, with ``chain_length`` Nb > 1, the
+        entropic springs (``chains.ChainSprings``) that join the particles into
         n_particles/Nb linear chains of consecutive indices with rms bond
-        length ``bond_length`` b (Quantity [length]). The kernel density counts
-        bonded neighbours like all others; with the model's chi != 0, the chi
-        force between the species A and B of ``species`` (labels 0/1 per
-        particle, or per chain with chains; ``forces.chi``), built for the same
-        backend; the model's wall (``forces.wall``) when it has one. Nothing else.
+        length ``bond_length`` b (Quantity [length]; the kernel density counts
+        bonded neighbours like all others). ``species`` labels A/B (0/1 per
+        particle, or per chain with chains) for a term that needs them (chi);
+        a term's missing need is refused by name. Nothing else. The System
+        carries its ``terms.Build`` as ``system.kernelbd_build``.
         """
         _check_count(n_particles)
         b = chains.check_chains(n_particles, chain_length, bond_length)
