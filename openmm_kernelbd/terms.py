@@ -133,11 +133,10 @@ def require(terms, capability: str, workflow: str, reason: str = "") -> None:
             raise TermNotSupported(term, workflow, reason)
 
 
-def refuse(terms, workflow: str, reason: str = "", allowed: tuple = ()) -> None:
-    """Raise ``TermNotSupported`` for the first term not of the ``allowed`` types (a workflow that honours none)."""
+def refuse(terms, workflow: str, reason: str = "") -> None:
+    """Raise ``TermNotSupported`` for the first term of ``terms``: for a workflow that honours none."""
     for term in terms:
-        if not isinstance(term, allowed):
-            raise TermNotSupported(term, workflow, reason)
+        raise TermNotSupported(term, workflow, reason)
 
 
 def check_needs(terms, workflow: str, *, species=None, chain_length: int = 1) -> None:

@@ -77,6 +77,7 @@ def critical_timestep(model, dynamics, number_density: float | None = None, *, b
     fluid = model.fluid
     terms = tuple(model.terms if terms is None else terms)
     if bond_length is not None and not any(isinstance(term, ChainSprings) for term in terms):
+        # the springs' stiffness bound depends on b only, not on the chain length
         terms += (ChainSprings(2, units.length(bond_length, "bond_length")),)
     require(terms, "stiffness_bound", "critical_timestep")
     if number_density is None:
