@@ -131,3 +131,39 @@ def scene(name: str, *, monomers_per_particle: int = 32, kt_rm: float = 1.0) -> 
     if name in TABLE_3:
         return polymer(name)
     raise ValueError(f"unknown scene {name!r}; choose one of {', '.join(NAMES)}")
+
+
+@dataclass(frozen=True)
+class EntangledScene:
+    """A chain melt with slip-springs: the model, the chains' bond length and a dynamics to scale.
+
+    ``dynamics`` carries the scene's friction; its 1 ps time step is a probe, to be
+    replaced by a fraction of ``critical_timestep(model, dynamics, bond_length=...)``.
+    """
+
+    melt: Scene
+    model: object  # KernelBDModel with the slip_springs term
+    bond_length: object  # Quantity [length]
+    dynamics: object  # BrownianDynamics
+
+    @property
+    def slip_springs(self):
+        return self.model.term("slip_springs")
+
+
+def entangled_polyethylene(monomers_per_particle: int = 32, n_neighbors: int = 64, **slip_springs) -> EntangledScene:
+    """Polyethylene at 450 K with entanglements: Table 1's HDPE (``hdpe_melt``), polyethylene's
+    b = sqrt(<R^2>/M x m) per particle (``chains.strand_bond_length``) and ``SlipSprings(**slip_springs)``
+    (defaults: polyethylene's tube diameter and entanglement mass, see ``forces.slip_springs``).
+
+    Build it with ``scene.model.create_simulation(n, dynamics, chain_length=Nb, bond_length=scene.bond_length)``.
+    """
+    # imported here: the model and the forces are built on this module's fluids, not the other way round
+    from .chains import polyethylene_r2_per_mass, strand_bond_length
+    from .forces.slip_springs import SlipSprings
+    from .model import BrownianDynamics, KernelBDModel
+
+    melt = hdpe_melt(monomers_per_particle, 1.0)
+    bond_length = strand_bond_length(polyethylene_r2_per_mass(melt.fluid.temperature), melt.fluid.particle_mass)
+    model = KernelBDModel(melt.fluid, n_neighbors=n_neighbors, slip_springs=SlipSprings(**slip_springs))
+    return EntangledScene(melt, model, bond_length, BrownianDynamics(timestep=1 * u.picosecond, friction=melt.friction))

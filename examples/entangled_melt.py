@@ -1,0 +1,366 @@
+"""An entangled polyethylene-like melt: g1(t), D(M), tau_d(M), G(t), G', G'' and eta_0(M) with slip-springs.
+
+The scene ``scenes.entangled_polyethylene`` (Table 1 HDPE at 450 K, Nm = 32,
+polyethylene's b, ``SlipSprings()`` with its defaults), NVT at the EoS density,
+one run per chain length Nb, on OpenMM's CPU platform with the numba backend
+and one thread, at 0.1 dt_crit of the model with slip-springs. Each run gives
+
+- g1(t), the middle bead's mean-square displacement, and its local slope
+  d ln g1 / d ln t, against the Rouse chain's (analysis.rouse.monomer_msd of
+  the middle bead);
+- g3(t) and D_cm from its slope over the last half of the lags used, against
+  Rouse's kT/(Nb zeta);
+- the end-to-end vector's autocorrelation and tau_d, its integral (Rouse:
+  (pi^2/12) tau_1 for a long chain; exact mode sum in the output);
+- G(t) from ``StressReporter`` (every term's virial) through
+  ``stress_relaxation``, with G', G'' and eta_0, against Rouse's
+  (n_chains kT/V) sum_p exp(-2t/tau_p).
+
+Each chain length's results are written to ``--out/Nb<N>.json`` as soon as its
+run ends, so a killed campaign keeps what it finished (rerun with the same
+options to do the rest). Then results.md, gt.png, g1.png and d_of_m.png::
+
+    NUMBA_NUM_THREADS=1 python examples/entangled_melt.py --out docs/rheology/entangled
+    python examples/entangled_melt.py --quick --out /tmp/entangled     # a smoke run of seconds
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import openmm.unit as unit  # noqa: E402
+
+from openmm_kernelbd import StabilityGuard, StressReporter, analysis, critical_timestep, run, stress_relaxation  # noqa: E402
+from openmm_kernelbd.analysis import rouse  # noqa: E402
+from openmm_kernelbd.analysis.statistics import Estimate  # noqa: E402
+from openmm_kernelbd.forces.slip_springs import live_springs  # noqa: E402
+from openmm_kernelbd.provenance import describe_machine  # noqa: E402
+from openmm_kernelbd.scenes import entangled_polyethylene  # noqa: E402
+from openmm_kernelbd.scripting import script_parser  # noqa: E402
+
+#: Groups of chains for the errors of g1, g3, D_cm and the end-to-end correlation.
+GROUPS = 8
+#: Blocks of the stress series for the errors of G(t).
+STRESS_BLOCKS = 8
+
+
+def parse(argv=None):
+    parser = script_parser(__doc__, out="docs/rheology/entangled", quick="a smoke run of seconds")
+    parser.add_argument("--chain-lengths", type=int, nargs="+", default=[5, 10, 20, 40])
+    parser.add_argument("--beads", type=int, default=2400, help="beads per system (box at least the chains' R_ee)")
+    parser.add_argument("--tau1", type=float, default=6.0, help="run length in Rouse times tau_1 of each chain length")
+    parser.add_argument("--min-steps", type=int, default=40000, help="shortest run, steps (short chains)")
+    parser.add_argument("--equilibration-tau1", type=float, default=0.5, help="time run and discarded first")
+    parser.add_argument("--frames", type=int, default=50, help="steps between stored frames")
+    parser.add_argument("--stress-interval", type=int, default=50, help="steps between stress samples")
+    parser.add_argument("--timestep-fraction", type=float, default=0.1, help="dt / dt_crit")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    args.command = "python examples/entangled_melt.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.quick:
+        args.chain_lengths, args.beads, args.tau1, args.min_steps = [5, 10], 200, 0.5, 400
+        args.equilibration_tau1, args.frames, args.stress_interval = 0.05, 10, 10
+    return args
+
+
+def log_slope(t, g, g_err, points_per_decade=4):
+    """d ln g / d ln t on logarithmically spaced lags (central differences) and its error, ignoring lag correlations."""
+    t, g, g_err = (np.asarray(a, dtype=float) for a in (t, g, g_err))
+    keep = t > 0
+    t, g, g_err = t[keep], g[keep], g_err[keep]
+    edges = np.unique(np.round(np.geomspace(1, len(t), int(points_per_decade * math.log10(len(t))) + 2)).astype(int) - 1)
+    tt, gg, ee = t[edges], g[edges], g_err[edges]
+    mid = np.sqrt(tt[1:] * tt[:-1])
+    dlog = np.log(tt[1:] / tt[:-1])
+    slope = np.log(gg[1:] / gg[:-1]) / dlog
+    error = np.hypot(ee[1:] / gg[1:], ee[:-1] / gg[:-1]) / dlog
+    return mid, slope, error
+
+
+def grouped(curves):
+    """Mean and standard error over groups (axis 0)."""
+    curves = np.asarray(curves)
+    return curves.mean(axis=0), curves.std(axis=0, ddof=1) / math.sqrt(len(curves))
+
+
+def end_to_end_correlation(ree, max_lag):
+    """<R(t).R(0)> / <R^2> per chain group: ``ree`` (frames, chains, 3)."""
+    n = ree.shape[0]
+    c = np.array([np.mean(np.sum(ree[m:] * ree[: n - m], axis=2), axis=0) for m in range(max_lag)])  # (lags, chains)
+    return c / np.mean(np.sum(ree**2, axis=2), axis=0)
+
+
+def rouse_end_to_end_correlation(t, nb, b, zeta, kT):
+    """Exact discrete Rouse <R(t).R(0)>/<R^2>: odd modes, R = -4 sum_(p odd) X_p cos(p pi/(2N)) sin... weights from the mode sum."""
+    p = np.arange(1, nb)
+    # R = x_N - x_1 = 2 sum_p X_p [cos(p pi (N - 1/2)/N) - cos(p pi/(2N))]: only odd p contribute
+    weight = (2.0 * (np.cos(p * math.pi * (nb - 0.5) / nb) - np.cos(p * math.pi / (2 * nb)))) ** 2
+    amp = weight * rouse.mode_amplitude_squared(p, nb, b)
+    tau = rouse.relaxation_time(p, nb, b, zeta, kT)
+    t = np.asarray(t, dtype=float)
+    return np.sum(amp * np.exp(-t[..., None] / tau), axis=-1) / np.sum(amp)
+
+
+def simulate(scene, nb, args):
+    """One NVT run of ``args.beads // nb`` chains of ``nb``; returns the stored frames and the stress correlators."""
+    model, b = scene.model, scene.bond_length
+    probe = scene.dynamics
+    dynamics = type(probe)(timestep=args.timestep_fraction * critical_timestep(model, probe, bond_length=b),
+                           friction=probe.friction)
+    chains = max(2, args.beads // nb)
+    n = chains * nb
+    kT, zeta, b_nm = model.fluid.kT, dynamics.zeta, b.value_in_unit(unit.nanometer)
+    tau1 = float(rouse.relaxation_time(1, nb, b_nm, zeta, kT))
+    steps = max(args.min_steps, int(args.tau1 * tau1 / dynamics.dt))
+    steps = int(math.ceil(steps / args.frames / args.stress_interval)) * args.frames * args.stress_interval
+    equilibration = int(math.ceil(args.equilibration_tau1 * tau1 / dynamics.dt / args.frames)) * args.frames
+    simulation = model.create_simulation(n, dynamics, seed=args.seed + nb, backend="numba", platform="CPU",
+                                         platform_properties={"Threads": "1"}, chain_length=nb, bond_length=b)
+    guard = StabilityGuard(model, dynamics, bond_length=b)
+    print(f"Nb = {nb}: {chains} chains, dt = {dynamics.dt:.4g} ps, tau_1 = {tau1 / 1e3:.4g} ns, "
+          f"{equilibration} + {steps} steps", flush=True)
+    run(simulation, equilibration, guard, progress=False)
+    stress = StressReporter(None, args.stress_interval, block_samples=max(16, steps // args.stress_interval // STRESS_BLOCKS))
+    simulation.reporters.append(stress)
+    middle, ends, com, springs = [], [], [], []
+    report_every = max(1, steps // args.frames // 10)
+    for k in range(steps // args.frames):
+        run(simulation, args.frames, guard, progress=False)
+        x = simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer)
+        x = x.reshape(chains, nb, 3)
+        middle.append(x[:, nb // 2])
+        ends.append(x[:, -1] - x[:, 0])
+        com.append(x.mean(axis=1))
+        springs.append(len(live_springs(simulation).pairs))
+        if not args.no_progress and (k + 1) % report_every == 0:
+            print(f"  Nb = {nb}: {(k + 1) * args.frames}/{steps} steps", flush=True)
+    simulation.reporters.remove(stress)
+    box = simulation.context.getState().getPeriodicBoxVectors(asNumpy=True).value_in_unit(unit.nanometer)
+    volume = float(box[0][0] * box[1][1] * box[2][2])
+    info = {"chains": chains, "n": n, "dt_ps": dynamics.dt, "zeta": zeta, "kT": kT, "b_nm": b_nm, "tau1_ps": tau1,
+            "steps": steps, "equilibration_steps": equilibration, "volume_nm3": volume, "box_nm": float(box[0][0]),
+            "kmc_counts": live_springs(simulation).counts}
+    return info, np.array(middle), np.array(ends), np.array(com), np.array(springs), stress.correlators
+
+
+def analyse(scene, nb, args, info, middle, ends, com, springs, correlators):
+    chains, frame_ps = info["chains"], args.frames * info["dt_ps"]
+    kT, zeta, b = info["kT"], info["zeta"], info["b_nm"]
+    groups = np.array_split(np.arange(chains), min(GROUPS, chains))
+    n_lags = len(middle) // 2  # lags up to half the run: every lag has at least half the origins
+    lags = np.arange(n_lags) * frame_ps
+    g1 = grouped([analysis.mean_squared_displacement(middle[:, g], frame_ps)[1][:n_lags] for g in groups])
+    g3 = grouped([analysis.mean_squared_displacement(com[:, g], frame_ps)[1][:n_lags] for g in groups])
+    window = slice(n_lags // 2, n_lags)
+    d_groups = [np.polyfit(lags[window], analysis.mean_squared_displacement(com[:, g], frame_ps)[1][window], 1)[0] / 6
+                for g in groups]
+    d_cm = Estimate(float(np.mean(d_groups)), float(np.std(d_groups, ddof=1) / math.sqrt(len(groups))))
+    cee = end_to_end_correlation(ends, n_lags)
+    cee_mean, cee_err = grouped([cee[:, g].mean(axis=1) for g in groups])
+    # tau_d = integral of the correlation up to its first fall below 0.05 (the noisy tail adds only error)
+    below = np.nonzero(cee_mean < 0.05)[0]
+    cut = below[0] if len(below) else n_lags
+    tau_groups = [np.trapezoid(cee[:cut, g].mean(axis=1), lags[:cut]) for g in groups]
+    tau_d = Estimate(float(np.mean(tau_groups)), float(np.std(tau_groups, ddof=1) / math.sqrt(len(groups))))
+    rouse_tau_d = float(np.trapezoid(rouse_end_to_end_correlation(lags[:cut], nb, b, zeta, kT), lags[:cut]))
+    reached = bool(len(below))
+    g_t = stress_relaxation(correlators, args.stress_interval * info["dt_ps"] * unit.picosecond,
+                            info["volume_nm3"] * unit.nanometer**3, scene.model.fluid.temperature,
+                            blocks=STRESS_BLOCKS)
+    t_max = (lags[cut - 1] if reached else lags[-1]) * unit.picosecond
+    eta = g_t.viscosity(t_max=t_max)
+    p = np.arange(1, nb)
+    tau_p = rouse.relaxation_time(p, nb, b, zeta, kT)
+    rouse_eta = chains * kT / info["volume_nm3"] * float(np.sum(tau_p / 2))
+    omega = np.geomspace(0.3 / t_max.value_in_unit(unit.picosecond), 1.0 / (args.stress_interval * info["dt_ps"]), 16)
+    storage, loss, storage_err, loss_err = g_t.storage_loss(omega / unit.picosecond, t_max=t_max)
+    middle_rouse = rouse_middle_msd(lags, nb, b, zeta, kT)
+    return {
+        "chain_length": nb, "molar_mass": nb * scene.model.fluid.mass, **info, "frame_ps": frame_ps,
+        "springs_per_chain": analysis.block_average(springs / chains),
+        "target_springs_per_chain": 0.5 * nb * scene.model.fluid.mass / scene.slip_springs.entanglement_mass,
+        "lags_ps": lags, "g1": g1, "g1_rouse": middle_rouse, "g3": g3,
+        "d_cm_nm2_ps": d_cm, "d_rouse_nm2_ps": rouse.center_of_mass_diffusion(nb, zeta, kT),
+        "ree_corr": (cee_mean, cee_err), "ree_corr_rouse": rouse_end_to_end_correlation(lags, nb, b, zeta, kT),
+        "tau_d_ps": tau_d, "tau_d_rouse_ps": rouse_tau_d, "tau_d_reached": reached,
+        "g_times_ps": g_t.times, "G": g_t.G, "G_error": g_t.G_error,
+        "G_rouse": chains * kT / info["volume_nm3"] * np.sum(np.exp(-2 * g_t.times[:, None] / tau_p), axis=1),
+        "viscosity_kj_mol_nm3_ps": eta, "rouse_viscosity_kj_mol_nm3_ps": rouse_eta, "t_max_ps": t_max.value_in_unit(unit.picosecond),
+        "omega_per_ps": omega, "storage": storage, "loss": loss, "storage_error": storage_err, "loss_error": loss_err,
+    }
+
+
+def rouse_middle_msd(t, nb, b, zeta, kT):
+    """The discrete Rouse chain's MSD of bead nb//2 (0-based): 6 D t + 4 sum_p <X_p^2> cos^2(p pi (n+1/2)/N) ... x 2."""
+    p = np.arange(1, nb)
+    n = nb // 2
+    weight = 4.0 * np.cos(p * math.pi * (n + 0.5) / nb) ** 2 * 2.0  # x_n = X_0 + 2 sum X_p cos(.), MSD of X_p: 2<X_p^2>(1-e)
+    amp = weight * rouse.mode_amplitude_squared(p, nb, b)
+    tau = rouse.relaxation_time(p, nb, b, zeta, kT)
+    t = np.asarray(t, dtype=float)
+    return 6 * rouse.center_of_mass_diffusion(nb, zeta, kT) * t + np.sum(amp * -np.expm1(-t[..., None] / tau), axis=-1)
+
+
+def power_law_fit(m, y, y_err):
+    """Exponent and its error of y ~ m^a by weighted least squares in logs."""
+    x, ly, w = np.log(m), np.log(y), (np.asarray(y) / np.asarray(y_err)) ** 2
+    a = np.vstack([x, np.ones_like(x)]).T
+    cov = np.linalg.inv(a.T @ (a * w[:, None]))
+    coef = cov @ (a.T @ (w * ly))
+    return Estimate(float(coef[0]), float(math.sqrt(cov[0, 0])))
+
+
+def _plain(value):
+    if isinstance(value, Estimate):
+        return [value.value, value.error]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def main(argv=None):
+    args = parse(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    scene = entangled_polyethylene()
+    results = []
+    for nb in args.chain_lengths:
+        path = args.out / f"Nb{nb}.json"
+        key = {"command_options": args.command.split(" ", 2)[-1], "chain_length": nb}
+        if path.exists() and json.loads(path.read_text()).get("key") == key:
+            print(f"Nb = {nb}: done earlier, read from {path}")
+            results.append(json.loads(path.read_text()))
+            continue
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        r = analyse(scene, nb, args, *simulate(scene, nb, args))
+        r.update(key=key, cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - wall0,
+                 load_average=os.getloadavg()[0], machine=describe_machine(), command=args.command)
+        path.write_text(json.dumps({k: _plain(v) for k, v in r.items()}, default=_plain))
+        results.append(json.loads(path.read_text()))
+        print(f"Nb = {nb}: D_cm/D_Rouse = {r['d_cm_nm2_ps'].value / r['d_rouse_nm2_ps']:.3f}, "
+              f"tau_d/tau_d,Rouse = {r['tau_d_ps'].value / r['tau_d_rouse_ps']:.3f} ({r['cpu_s']:.0f} CPU s)", flush=True)
+    summary = summarise(results)
+    (args.out / "results.json").write_text(json.dumps(summary, indent=1, default=_plain))
+    plot(args.out, results)
+    write_markdown(args.out / "results.md", args, results, summary)
+    print((args.out / "results.md").read_text())
+    return summary
+
+
+def summarise(results):
+    m = np.array([r["molar_mass"] for r in results])
+    out = {"molar_mass": m.tolist()}
+    for name, key in (("D_cm", "d_cm_nm2_ps"), ("tau_d", "tau_d_ps"), ("eta_0", "viscosity_kj_mol_nm3_ps")):
+        y = np.array([r[key][0] for r in results])
+        e = np.array([r[key][1] for r in results])
+        if len(results) >= 2 and np.all(y > 0) and np.all(e > 0):
+            out[f"{name}_exponent_all"] = _plain(power_law_fit(m, y, e))
+            if len(results) >= 3:
+                out[f"{name}_exponent_longest3"] = _plain(power_law_fit(m[-3:], y[-3:], e[-3:]))
+    return out
+
+
+def plot(out, results):
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    for r in results:
+        t = np.array(r["g_times_ps"]) / 1e3
+        g, e = np.array(r["G"]) * 1.6605e-3, np.array(r["G_error"]) * 1.6605e-3  # kJ/mol/nm^3 -> MPa
+        line = ax[0].errorbar(t, g, yerr=e, fmt="o", ms=3, label=f"Nb = {r['chain_length']}")
+        ax[0].plot(t, np.array(r["G_rouse"]) * 1.6605e-3, "-", color=line[0].get_color(), lw=0.8)
+        w = np.array(r["omega_per_ps"]) * 1e3
+        ax[1].errorbar(w, np.array(r["storage"]) * 1.6605e-3, yerr=np.array(r["storage_error"]) * 1.6605e-3, fmt="o-", ms=3,
+                       color=line[0].get_color(), label=f"G' Nb = {r['chain_length']}")
+        ax[1].errorbar(w, np.array(r["loss"]) * 1.6605e-3, yerr=np.array(r["loss_error"]) * 1.6605e-3, fmt="s--", ms=3,
+                       color=line[0].get_color(), label=f"G''")
+    ax[0].set(xscale="log", yscale="log", xlabel="t [ns]", ylabel="G(t) [MPa]", title="G(t); lines: Rouse, same chains")
+    ax[1].set(xscale="log", yscale="log", xlabel=r"$\omega$ [1/ns]", ylabel="G', G'' [MPa]")
+    ax[0].legend(fontsize=8)
+    ax[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "gt.png", dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    for r in results:
+        t = np.array(r["lags_ps"])
+        g1, e1 = (np.array(a) for a in r["g1"])
+        line = ax[0].plot(t[1:] / 1e3, g1[1:], label=f"Nb = {r['chain_length']}")[0]
+        ax[0].plot(t[1:] / 1e3, np.array(r["g1_rouse"])[1:], ":", color=line.get_color())
+        mid, s, se = log_slope(t, g1, e1)
+        ax[1].errorbar(mid / 1e3, s, yerr=se, fmt="o-", ms=3, color=line.get_color(), label=f"Nb = {r['chain_length']}")
+    for level, text in ((0.5, "Rouse 1/2"), (0.25, "reptation 1/4")):
+        ax[1].axhline(level, color="grey", lw=0.6, ls="--")
+        ax[1].text(ax[1].get_xlim()[0] if False else 1e-3, level + 0.01, text, fontsize=7)
+    ax[0].set(xscale="log", yscale="log", xlabel="t [ns]", ylabel="g1(t) [nm$^2$]", title="middle bead; dotted: Rouse")
+    ax[1].set(xscale="log", xlabel="t [ns]", ylabel="d ln g1 / d ln t", ylim=(0, 1.1))
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "g1.png", dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4))
+    m = np.array([r["molar_mass"] for r in results])
+    for k, (key, ref, label) in enumerate((("d_cm_nm2_ps", "d_rouse_nm2_ps", "D_cm [nm$^2$/ns]"),
+                                            ("tau_d_ps", "tau_d_rouse_ps", r"$\tau_d$ [ns]"),
+                                            ("viscosity_kj_mol_nm3_ps", "rouse_viscosity_kj_mol_nm3_ps", r"$\eta_0$ [Pa s]"))):
+        scale = {0: 1e3, 1: 1e-3, 2: 1.6605e-6}[k]
+        y = np.array([r[key] for r in results])
+        ax[k].errorbar(m, y[:, 0] * scale, yerr=y[:, 1] * scale, fmt="o", label="slip-springs")
+        ax[k].plot(m, np.array([r[ref] for r in results]) * scale, "--", label="Rouse, same chains")
+        ax[k].set(xscale="log", yscale="log", xlabel="M [g/mol]", ylabel=label)
+        ax[k].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "d_of_m.png", dpi=120)
+    plt.close(fig)
+
+
+def write_markdown(path, args, results, summary):
+    r0 = results[0]
+    lines = [
+        "# An entangled polyethylene-like melt: dynamics and stress relaxation with slip-springs",
+        "",
+        f"Command: `NUMBA_NUM_THREADS=1 {args.command}`",
+        f"Machine: {r0['machine']}; load average at the end of each run: "
+        + ", ".join(f"{r['load_average']:.1f}" for r in results) + ".",
+        "CPU time per chain length: " + ", ".join(f"Nb = {r['chain_length']}: {r['cpu_s']:.0f} s" for r in results)
+        + " (one thread).",
+        f"Scene: `scenes.entangled_polyethylene()`; dt = {r0['dt_ps']:.4g} ps ({args.timestep_fraction} dt_crit), "
+        f"NVT, one run per chain length, seed {args.seed} + Nb.",
+        "",
+        "| Nb | M [g/mol] | chains | box [nm] | springs/chain (target) | run [tau_1] | D_cm/D_Rouse | tau_d [ns] | tau_d/Rouse | eta_0 [Pa s] | eta_0/Rouse |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        s, d, td, eta = r["springs_per_chain"], r["d_cm_nm2_ps"], r["tau_d_ps"], r["viscosity_kj_mol_nm3_ps"]
+        lines.append(
+            f"| {r['chain_length']} | {r['molar_mass']:.0f} | {r['chains']} | {r['box_nm']:.3g} | {s[0]:.2f} +- {s[1]:.2f} "
+            f"({r['target_springs_per_chain']:.2f}) | {r['steps'] * r['dt_ps'] / r['tau1_ps']:.2g} | "
+            f"{d[0] / r['d_rouse_nm2_ps']:.3f} +- {d[1] / r['d_rouse_nm2_ps']:.3f} | {td[0] / 1e3:.4g} +- {td[1] / 1e3:.2g}"
+            f"{'' if r['tau_d_reached'] else ' (not decayed)'} | {td[0] / r['tau_d_rouse_ps']:.3f} +- {td[1] / r['tau_d_rouse_ps']:.3f} | "
+            f"{eta[0] * 1.6605e-6:.3g} +- {eta[1] * 1.6605e-6:.2g} | {eta[0] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} +- "
+            f"{eta[1] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} |")
+    lines += ["", "Power laws, weighted least squares in logs (error from the fit):", ""]
+    for name, theory in (("D_cm", "Rouse -1, reptation -2"), ("tau_d", "Rouse 2, reptation 3-3.4"),
+                         ("eta_0", "Rouse 1, reptation 3-3.4")):
+        parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in
+                 ((f"{name}_exponent_all", "all lengths"), (f"{name}_exponent_longest3", "longest three")) if key in summary]
+        lines.append(f"- {name} ~ M^a: " + "; ".join(parts) + f" ({theory}).")
+    lines += ["", "![G(t), G', G''](gt.png)", "", "![g1 and its local slope](g1.png)", "", "![D, tau_d, eta_0 against M](d_of_m.png)", ""]
+    path.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
