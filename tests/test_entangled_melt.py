@@ -1,0 +1,98 @@
+"""examples/entangled_melt.py: its Rouse references against an independent eigen-decomposition, its fits, and --quick."""
+
+import importlib
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import openmm.unit as u
+import pytest
+
+from openmm_kernelbd.scenes import entangled_polyethylene
+
+ROOT = Path(__file__).resolve().parent.parent
+B, ZETA, KT = 2.3, 5.0e4, 3.74
+
+
+def example():
+    if str(ROOT / "examples") not in sys.path:
+        sys.path.insert(0, str(ROOT / "examples"))
+    return importlib.import_module("entangled_melt")
+
+
+def rouse_eigenmodes(nb):
+    """The free-ended discrete Rouse chain by numerical diagonalisation: rates k lambda/zeta and unit eigenvectors."""
+    laplacian = np.diag(np.r_[1.0, 2.0 * np.ones(nb - 2), 1.0]) - np.eye(nb, k=1) - np.eye(nb, k=-1)
+    values, vectors = np.linalg.eigh(laplacian)
+    k = 3.0 * KT / B**2
+    return k * values[1:] / ZETA, vectors[:, 1:], k * values[1:]  # drop the centre-of-mass mode (lambda = 0)
+
+
+@pytest.mark.parametrize("nb", [4, 9, 20])
+def test_end_to_end_correlation_matches_the_eigenmodes(nb):
+    rates, vectors, stiffness = rouse_eigenmodes(nb)
+    c = np.zeros(nb)
+    c[-1], c[0] = 1.0, -1.0  # R = x_N - x_1
+    weights = 3.0 * KT * (c @ vectors) ** 2 / stiffness  # <(c.x)^2> per mode, three dimensions
+    t = np.array([0.0, 1e2, 1e3, 1e4, 1e5])
+    expected = np.sum(weights * np.exp(-t[:, None] * rates), axis=1) / weights.sum()
+    assert np.sum(weights) == pytest.approx((nb - 1) * B**2, rel=1e-12)  # <R^2> = (N - 1) b^2
+    np.testing.assert_allclose(example().rouse_end_to_end_correlation(t, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("nb", [5, 10, 21])
+def test_middle_bead_msd_matches_the_eigenmodes(nb):
+    rates, vectors, stiffness = rouse_eigenmodes(nb)
+    n = nb // 2
+    t = np.array([0.0, 1e2, 1e3, 1e4, 1e5])
+    internal = np.sum(6.0 * KT * vectors[n] ** 2 / stiffness * -np.expm1(-t[:, None] * rates), axis=1)
+    expected = 6.0 * KT / (nb * ZETA) * t + internal
+    np.testing.assert_allclose(example().rouse_middle_msd(t, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-12)
+
+
+def test_log_slope_and_power_law_fit_recover_exponents():
+    module = example()
+    t = np.arange(2000) * 3.0
+    mid, slope, error = module.log_slope(t, 5.0 * t**0.25, 0.01 * t**0.25)
+    assert len(mid) > 8 and np.allclose(slope, 0.25, atol=1e-12) and np.all(error > 0)
+    m = np.array([2e3, 4e3, 9e3, 1.8e4])
+    rng = np.random.default_rng(3)
+    fits = [module.power_law_fit(m, 7.0 * m**-2.1 * (1 + 0.05 * rng.standard_normal(4)), 0.05 * 7.0 * m**-2.1)
+            for _ in range(400)]
+    values = np.array([f.value for f in fits])
+    # the stated error is the scatter of the fitted exponent over repeats (to the sampling error of a std, ~4 %)
+    assert abs(values.mean() + 2.1) < 4 * values.std() / math.sqrt(len(values))
+    assert np.median([f.error for f in fits]) == pytest.approx(values.std(), rel=0.15)
+
+
+def test_the_scene_is_polyethylene_with_its_tube():
+    scene = entangled_polyethylene()
+    term = scene.slip_springs
+    mass = scene.model.fluid.mass
+    # a^2 = M_e <R^2>/M and b^2 = m <R^2>/M, so a^2/b^2 = M_e/m whatever <R^2>/M is
+    assert term.a2 / scene.bond_length.value_in_unit(u.nanometer) ** 2 == pytest.approx(term.entanglement_mass / mass, rel=1e-3)
+    assert scene.dynamics.friction == scene.melt.friction and scene.model.n_neighbors == 64
+
+
+def test_the_example_runs_quick(tmp_path, capsys):
+    with pytest.warns(UserWarning):  # block averages of a smoke run are short, and say so
+        summary = example().main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    for nb in (5, 10):
+        r = json.loads((tmp_path / f"Nb{nb}.json").read_text())
+        assert r["springs_per_chain"][0] > 0 and r["kmc_counts"]["hops"] > 0
+        assert r["d_cm_nm2_ps"][1] > 0 and math.isfinite(r["d_cm_nm2_ps"][0])
+        # G(0) holds at least the Rouse part (n_chains kT/V)(Nb - 1) of the same chains
+        assert r["G"][0] > 0.5 * r["G_rouse"][0]
+        assert len(r["storage"]) == len(r["omega_per_ps"]) == 16
+    assert "D_cm_exponent_all" in summary
+    text = (tmp_path / "results.md").read_text()
+    assert "| Nb | M [g/mol] |" in text and "D_cm ~ M^a" in text
+    for png in ("gt.png", "g1.png", "d_of_m.png"):
+        assert (tmp_path / png).stat().st_size > 0
+    # a rerun with the same options reads what is done instead of running it again
+    capsys.readouterr()
+    again = example().main(["--quick", "--no-progress", "--out", str(tmp_path)])
+    assert capsys.readouterr().out.count("done earlier") == 2
+    assert json.dumps(again, default=str) == json.dumps(summary, default=str)
