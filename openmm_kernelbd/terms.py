@@ -109,12 +109,16 @@ class Term:
     #: Steps between ``after_steps`` calls; None: the term has no moves of its own.
     hop_interval: int | None = None
 
-    def state(self):
-        """The term's own state for a checkpoint (None: it has none)."""
+    def state(self, build: "Build"):
+        """The term's own state in the System of ``build``, for a checkpoint (None: it has none).
+
+        A term may be built into several Systems (one model, several
+        Simulations), each with state of its own: ``build`` says which.
+        """
         return None
 
-    def restore(self, state) -> None:
-        """Set the term's state from ``state()``'s value."""
+    def restore(self, build: "Build", state) -> None:
+        """Set the term's state in the System of ``build`` from ``state(build)``'s value."""
 
     def describe(self) -> str:
         """Short text for the model's repr."""

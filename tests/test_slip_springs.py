@@ -287,6 +287,19 @@ def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
     assert np.array_equal(positions, again_positions)
 
 
+def test_two_simulations_of_one_model_checkpoint_their_own_springs(tmp_path):
+    """One term built into two live Systems: each checkpoint holds its own System's springs, not the last built."""
+    model, dynamics, first = _simulation()
+    _, _, second = _simulation(term=model.term("slip_springs"), seed=7)
+    _run_from(second, model, dynamics, 20)
+    path = tmp_path / "first.chk"
+    _run_from(first, model, dynamics, 30, checkpoint=path, checkpoint_interval=30)
+    assert not np.array_equal(slip_spring_pairs(first), slip_spring_pairs(second))
+    _, _, third = _simulation(term=model.term("slip_springs"), seed=99)
+    assert load_checkpoint(third, path) == 30
+    assert np.array_equal(slip_spring_pairs(third), slip_spring_pairs(first))
+
+
 def test_the_example_runs_quick(tmp_path):
     """examples/slip_spring_melt.py --quick: both runs, the statics table, the MSDs and the plot."""
     import importlib.util

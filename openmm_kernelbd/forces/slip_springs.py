@@ -178,13 +178,11 @@ class SlipSprings(Term):
         q = springs.hop_rate(simulation) * steps * simulation.integrator.getStepSize().value_in_unit(u.picosecond)
         springs.kmc_step(positions, box, q)
 
-    def state(self):
-        return self._built[-1][1].state() if self._built else None
+    def state(self, build):
+        return self._springs_of(build).state()
 
-    def restore(self, state):
-        if not self._built:
-            raise ValueError("restore the slip-spring state after building the simulation it belongs to")
-        self._built[-1][1].restore(state)
+    def restore(self, build, state):
+        self._springs_of(build).restore(state)
 
     def describe(self):
         number = f"z={self.activity:.4g}" if self.activity is not None else f"M_e={self.entanglement_mass:.4g} Da"

@@ -71,7 +71,7 @@ def terms_path(path) -> Path:
 
 def _stateful_terms(simulation) -> list:
     build = getattr(simulation.system, "kernelbd_build", None)
-    return [term for term in (build.terms if build is not None else ()) if term.state() is not None]
+    return [term for term in (build.terms if build is not None else ()) if term.state(build) is not None]
 
 
 def simulation_record(simulation) -> dict:
@@ -163,7 +163,7 @@ def save_checkpoint(simulation, path) -> None:
     record = {"format": MANIFEST_FORMAT, "step": simulation.currentStep, "bytes": len(data),
               "sha256": hashlib.sha256(data).hexdigest(), "simulation": simulation_record(simulation)}
     terms = _stateful_terms(simulation)
-    term_data = pickle.dumps([(term.name, term.state()) for term in terms]) if terms else None
+    term_data = pickle.dumps([(term.name, term.state(simulation.system.kernelbd_build)) for term in terms]) if terms else None
     if term_data is not None:
         record["terms"] = {"bytes": len(term_data), "sha256": hashlib.sha256(term_data).hexdigest()}
     temporary, temporary_manifest = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".json.tmp")
@@ -206,7 +206,7 @@ def load_checkpoint(simulation, path) -> int:
     for term in terms:
         if term.name not in states:
             raise CheckpointError(f"{path} holds no state of the model's {term.name} (it was written without the term)")
-        term.restore(states[term.name])
+        term.restore(simulation.system.kernelbd_build, states[term.name])
     return simulation.currentStep
 
 
