@@ -146,6 +146,24 @@ FIELDS = ("figure", "nm", "kt_rm", "nc", "fraction", "integrator", "cw", "partic
           "density", "density_err", "density_nvt", "density_nvt_err", "kappa", "kappa_err", "diffusion", "diffusion_err", "cpu_s", "error")
 
 
+#: The smallest box whose results the box-size study resolved no effect in (docs/pressure_curvature/README.md,
+#: "Box size"); the builder warns below it (SmallBoxWarning). Cells below it are marked, not rerun.
+CHECKED_BOX_RC = 2.2
+
+
+def box_in_rc(row) -> float:
+    """The box edge in kernel ranges at the cell's NVT density: (4 pi N / (3 Nc) x n_r/n_sim)^(1/3), with n_r ~ n_eos at 1 atm."""
+    density = row.get("density_nvt") if not row.get("error") else None
+    ratio = density if density and math.isfinite(density) else 1.0
+    return (4.0 * math.pi * row["particles"] / (3.0 * row["nc"]) / ratio) ** (1.0 / 3.0)
+
+
+def machine_line(out) -> str:
+    """The machine the runs were made on: OUT/machine.txt, written when runs are made (a --report-only rerun elsewhere keeps it)."""
+    path = Path(out) / "machine.txt"
+    return path.read_text().strip() if path.exists() else describe_machine()
+
+
 def cell(row, key, digits):
     if row.get("error"):
         return "blow-up" if "BlowUp" in row["error"] or "NaN" in row["error"] else "error"
@@ -162,16 +180,20 @@ def write_outputs(rows, args, out, command):
         "# Figures 3-6: the HDPE melt over (kt_rm, Nc, dt, integrator) and over Nm", "",
         "Commands (in order; each resumes the same scan file): " + "; ".join(
             f"`{c}`" for c in dict.fromkeys((out / "commands.txt").read_text().split("\n")) if c) + "  ",
-        f"Machine: {describe_machine()}; platform CPU, numba backend, 1 thread, 1 scan worker, `nice -n 19`, shared with other work.  ",
+        f"Machine: {machine_line(out)}; platform CPU, numba backend, 1 thread, 1 scan worker, `nice -n 19`, shared with other work.  ",
         "N = max(300, 2.2 Nc); 'steps' per run (NPT run; NVT slope: that many at each of n(1 -+ 2 %) after the density search; "
         "twice the command's --steps at 0.05 dt_crit). dt_crit is the linear-stability estimate. Errors: one standard error "
-        "(block averages; D from five particle groups). 'blow-up': the run failed (the guard or a NaN).", "",
-        "| Fig | Nm | kt_rm | Nc | dt/dt_crit | integrator | Cw | N | steps | n_sim/n_eos (NPT) | n_sim/n_eos (NVT slope) | kappa_sim/kappa_eos | D_sim/D_Einstein | CPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "(block averages; D from five particle groups). 'blow-up': the run failed (the guard or a NaN).  ",
+        f"box/rc: the box edge in kernel ranges at the NVT density; * marks a box below {CHECKED_BOX_RC} rc, the smallest in "
+        "which the box-size study (docs/pressure_curvature/README.md) resolved no effect on the density or kappa: those cells "
+        "are not rerun, and the builder now warns for such boxes (SmallBoxWarning).", "",
+        "| Fig | Nm | kt_rm | Nc | dt/dt_crit | integrator | Cw | N | box/rc | steps | n_sim/n_eos (NPT) | n_sim/n_eos (NVT slope) | kappa_sim/kappa_eos | D_sim/D_Einstein | CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
-            f"| {row['figure']} | {row['nm']} | {row['kt_rm']:g} | {row['nc']:g} | {row['fraction']:g} | {row['integrator']} | {row['cw']:.4f} | {row['particles']} | {row['steps']} | "
+            f"| {row['figure']} | {row['nm']} | {row['kt_rm']:g} | {row['nc']:g} | {row['fraction']:g} | {row['integrator']} | {row['cw']:.4f} | {row['particles']} | "
+            f"{box_in_rc(row):.3f}{' *' if box_in_rc(row) < CHECKED_BOX_RC else ''} | {row['steps']} | "
             f"{cell(row, 'density', 4)} | {cell(row, 'density_nvt', 4)} | {cell(row, 'kappa', 3)} | {cell(row, 'diffusion', 3)} | "
             f"{row.get('cpu_s', math.nan):.0f} |"
         )
@@ -336,6 +358,8 @@ def main(argv=None):
     if not args.report_only:
         with open(args.out / "commands.txt", "a") as handle:  # every command that added points, for the tables
             handle.write(command + "\n")
+        if not (args.out / "machine.txt").exists():
+            (args.out / "machine.txt").write_text(describe_machine() + "\n")
         points = ([] if args.skip_grid else grid_points(args))
         plain = [] if args.grid_only else universality_points(args)
         if plain:  # Figure 6 first: its cells are cheap (Nc = 64, N = 300) and the grid may be cut short
