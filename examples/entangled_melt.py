@@ -51,6 +51,23 @@ from openmm_kernelbd.scripting import script_parser  # noqa: E402
 GROUPS = 8
 #: Blocks of the stress series for the errors of G(t).
 STRESS_BLOCKS = 8
+#: kJ/mol/nm^3 -> MPa.
+MPA = 1.6605
+#: The plateau window starts this many entanglement times tau_e past 0 and ends at this fraction of tau_d.
+PLATEAU_START_TAU_E, PLATEAU_END_TAU_D = 3.0, 1.0 / 3.0
+
+#: Polyethylene melt data to compare with. "read": from the abstract as found by this project's
+#: literature search; "recalled": from memory, not read from a source at hand: check before quoting.
+EXPERIMENT = {
+    "G_N0_MPa": (2.6, "Fetters, Lohse, Richter, Witten, Zirkel, Macromolecules 27, 4639 (1994), PE at 413 K", "recalled"),
+    "M_e": (828.0, "same (M_e = 4 rho R T / (5 G_N^0))", "recalled"),
+    "D_exponent": (-2.4, "Tao, Lodge, von Meerwall, Macromolecules 33, 1747 (2000), hydrogenated polybutadiene, M/M_e >= 3 "
+                         "(+-0.1; -2.28 +- 0.05 over seven polymers)", "read"),
+    "eta_exponent": (3.4, "same (+-0.1)", "read"),
+    "D_exponent_pearson": (-2.0, "Pearson, Ver Strate, von Meerwall, Schilling, Macromolecules 20, 1133 (1987), PE near 448 K",
+                           "recalled"),
+    "eta_exponent_pearson": (3.6, "same", "recalled"),
+}
 
 
 def parse(argv=None):
@@ -65,6 +82,7 @@ def parse(argv=None):
     parser.add_argument("--timestep-fraction", type=float, default=0.1, help="dt / dt_crit")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--report-only", action="store_true", help="write the summary from the OUT/Nb*.json of the chain lengths, run nothing")
     args = parser.parse_args(argv)
     args.command = "python examples/entangled_melt.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.quick:
@@ -227,8 +245,10 @@ def _plain(value):
         return value.tolist()
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
-    if isinstance(value, tuple):
+    if isinstance(value, (tuple, list)):
         return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
     return value
 
 
@@ -240,6 +260,9 @@ def main(argv=None):
     for nb in args.chain_lengths:
         path = args.out / f"Nb{nb}.json"
         key = {"command_options": args.command.split(" ", 2)[-1], "chain_length": nb}
+        if args.report_only:
+            results.append(json.loads(path.read_text()))
+            continue
         if path.exists() and json.loads(path.read_text()).get("key") == key:
             print(f"Nb = {nb}: done earlier, read from {path}")
             results.append(json.loads(path.read_text()))
@@ -252,17 +275,46 @@ def main(argv=None):
         results.append(json.loads(path.read_text()))
         print(f"Nb = {nb}: D_cm/D_Rouse = {r['d_cm_nm2_ps'].value / r['d_rouse_nm2_ps']:.3f}, "
               f"tau_d/tau_d,Rouse = {r['tau_d_ps'].value / r['tau_d_rouse_ps']:.3f} ({r['cpu_s']:.0f} CPU s)", flush=True)
-    summary = summarise(results)
+    summary = summarise(scene, results)
     (args.out / "results.json").write_text(json.dumps(summary, indent=1, default=_plain))
     plot(args.out, results)
-    write_markdown(args.out / "results.md", args, results, summary)
+    write_markdown(args.out / "results.md", args, results, summary, scene)
     print((args.out / "results.md").read_text())
     return summary
 
 
-def summarise(results):
+def entanglement_time(scene, r) -> float:
+    """tau_e [ps]: the Rouse time of one entanglement strand, zeta b^2 N_e^2 / (3 pi^2 kT), N_e = M_e/m beads."""
+    n_e = scene.slip_springs.entanglement_mass / scene.model.fluid.mass
+    return r["zeta"] * r["b_nm"] ** 2 * n_e**2 / (3 * math.pi**2 * r["kT"])
+
+
+def plateau(scene, r):
+    """G(t) [MPa] averaged over 3 tau_e <= t <= tau_d/3, and Rouse's over the same lags; None if the window is empty.
+
+    The error is the mean of the lags' errors (lags treated as fully correlated: an upper bound).
+    """
+    t = np.array(r["g_times_ps"])
+    window = (t >= PLATEAU_START_TAU_E * entanglement_time(scene, r)) & (t <= PLATEAU_END_TAU_D * r["tau_d_ps"][0])
+    if window.sum() < 2:
+        return None
+    g, e, rouse_g = (np.array(r[k])[window] * MPA for k in ("G", "G_error", "G_rouse"))
+    return {"G": Estimate(float(g.mean()), float(e.mean())), "G_rouse": float(rouse_g.mean()),
+            "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum())}
+
+
+def summarise(scene, results):
     m = np.array([r["molar_mass"] for r in results])
-    out = {"molar_mass": m.tolist()}
+    out = {"molar_mass": m.tolist(), "tau_e_ps": entanglement_time(scene, results[0]),
+           "plateau": {str(r["chain_length"]): _plain(plateau(scene, r)) for r in results}}
+    longest = plateau(scene, results[-1])
+    if longest is not None:
+        # M_e from the plateau, as Fetters et al. define it: G_N^0 = (4/5) rho R T / M_e
+        rho_rt = scene.model.fluid.reference_density.value_in_unit(unit.kilogram / unit.meter**3) * 8.314462618 \
+            * scene.model.fluid.temperature.value_in_unit(unit.kelvin)  # [Pa g/mol] with rho in kg/m^3 -> g/m^3 x 1e-3
+        g = longest["G"]
+        m_e = 0.8 * rho_rt * 1e3 / (g.value * 1e6)
+        out["M_e_from_plateau"] = [m_e, m_e * g.error / g.value]
     for name, key in (("D_cm", "d_cm_nm2_ps"), ("tau_d", "tau_d_ps"), ("eta_0", "viscosity_kj_mol_nm3_ps")):
         y = np.array([r[key][0] for r in results])
         e = np.array([r[key][1] for r in results])
@@ -327,7 +379,7 @@ def plot(out, results):
     plt.close(fig)
 
 
-def write_markdown(path, args, results, summary):
+def write_markdown(path, args, results, summary, scene):
     r0 = results[0]
     lines = [
         "# An entangled polyethylene-like melt: dynamics and stress relaxation with slip-springs",
@@ -358,6 +410,37 @@ def write_markdown(path, args, results, summary):
         parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in
                  ((f"{name}_exponent_all", "all lengths"), (f"{name}_exponent_longest3", "longest three")) if key in summary]
         lines.append(f"- {name} ~ M^a: " + "; ".join(parts) + f" ({theory}).")
+    lines += ["", f"## The plateau (tau_e = {summary['tau_e_ps'] / 1e3:.3g} ns: the Rouse time of one entanglement strand of "
+              "M_e/m beads)", "",
+              "G(t) averaged over 3 tau_e <= t <= tau_d/3 (error: the mean of the lags' errors, an upper bound), and the Rouse "
+              "G(t) of the same chains over the same lags:", "",
+              "| Nb | window [ns] | G [MPa] | Rouse G [MPa] | excess |", "|---|---|---|---|---|"]
+    for r in results:
+        pl = summary["plateau"].get(str(r["chain_length"]))
+        if pl is None:
+            lines.append(f"| {r['chain_length']} | empty (tau_d/3 < 3 tau_e) | | | |")
+            continue
+        lines.append(f"| {r['chain_length']} | {pl['from_ns']:.3g}-{pl['to_ns']:.3g} | {pl['G'][0]:.3g} +- {pl['G'][1]:.2g} | "
+                     f"{pl['G_rouse']:.3g} | {pl['G'][0] - pl['G_rouse']:.3g} |")
+    lines += ["", "## Against experiment (polyethylene melt)", "",
+              "| quantity | this model | experiment | source | |", "|---|---|---|---|---|"]
+    pl = summary["plateau"].get(str(results[-1]["chain_length"]))
+    exp = EXPERIMENT
+    if pl is not None:
+        lines.append(f"| G_N^0 [MPa] (longest chain's plateau) | {pl['G'][0]:.3g} +- {pl['G'][1]:.2g} | {exp['G_N0_MPa'][0]} | "
+                     f"{exp['G_N0_MPa'][1]} | {exp['G_N0_MPa'][2]} |")
+        me = summary["M_e_from_plateau"]
+        lines.append(f"| M_e [g/mol] from G_N^0 = 4 rho RT/(5 M_e) | {me[0]:.3g} +- {me[1]:.2g} (input: {scene.slip_springs.entanglement_mass:.0f}) "
+                     f"| {exp['M_e'][0]:.0f} | {exp['M_e'][1]} | {exp['M_e'][2]} |")
+    for name, keys in (("D_cm", ("D_exponent", "D_exponent_pearson")), ("eta_0", ("eta_exponent", "eta_exponent_pearson"))):
+        fit = summary.get(f"{name}_exponent_longest3") or summary.get(f"{name}_exponent_all")
+        for key in keys:
+            lines.append(f"| {name} ~ M^a, a | {fit[0]:.2f} +- {fit[1]:.2f} | {exp[key][0]} | {exp[key][1]} | {exp[key][2]} |"
+                         if fit else f"| {name} exponent | - | {exp[key][0]} | {exp[key][1]} | {exp[key][2]} |")
+    lines += ["", "The authors' own slip-spring results for polyethylene (Sgouros, Megariotis and Theodorou, Macromolecules 50, "
+              "4524, 2017) are not in this repository and were not found by its literature search: not compared. "
+              "Absolute D and eta_0 are not compared either: they scale with the scene's monomer friction, which the paper "
+              "sets for its own purpose (Table 1), not from these measurements."]
     lines += ["", "![G(t), G', G''](gt.png)", "", "![g1 and its local slope](g1.png)", "", "![D, tau_d, eta_0 against M](d_of_m.png)", ""]
     path.write_text("\n".join(lines) + "\n")
 

@@ -88,7 +88,7 @@ def test_the_example_runs_quick(tmp_path, capsys):
         assert len(r["storage"]) == len(r["omega_per_ps"]) == 16
     assert "D_cm_exponent_all" in summary
     text = (tmp_path / "results.md").read_text()
-    assert "| Nb | M [g/mol] |" in text and "D_cm ~ M^a" in text
+    assert "| Nb | M [g/mol] |" in text and "D_cm ~ M^a" in text and "## Against experiment" in text
     for png in ("gt.png", "g1.png", "d_of_m.png"):
         assert (tmp_path / png).stat().st_size > 0
     # a rerun with the same options reads what is done instead of running it again
