@@ -207,6 +207,9 @@ def parse(argv):
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--chis", type=float, nargs="+", help="chi values (default 0.5 1 2 4)")
+    parser.add_argument("--kt-rm", type=float, default=1.0, help="the melt's reduced compressibility (Table 1's kt_rm); 1 is Table 1's")
+    parser.add_argument("--equilibration-rouse", type=float, help="equilibration in Rouse times (default: the run's setting)")
+    parser.add_argument("--lateral-rc", type=float, help="the box's x and y edges in kernel ranges (default: the run's setting)")
     return parser.parse_args(argv)
 
 
@@ -216,8 +219,11 @@ def main(argv=None):
     settings = dict(QUICK if args.quick else FULL)
     if args.chis:
         settings["chis"] = tuple(args.chis)
+    for key in ("equilibration_rouse", "lateral_rc"):
+        if getattr(args, key) is not None:
+            settings[key] = getattr(args, key)
     args.out.mkdir(parents=True, exist_ok=True)
-    scene = hdpe_melt(32, 1.0)
+    scene = hdpe_melt(32, args.kt_rm)
     b = strand_bond_length(polyethylene_r2_per_mass(scene.fluid.temperature), scene.fluid.mass * unit.dalton).value_in_unit(unit.nanometer)
     kT, nb = scene.fluid.kT, settings["chain_length"]
     started = time.perf_counter()
@@ -291,7 +297,7 @@ def main(argv=None):
         "",
         f"Made by `python examples/blend_interface.py {' '.join(argv)}` ({time.perf_counter() - started:.0f} s, 1 thread) on {describe_machine()}.",
         "",
-        f"HDPE (Table 1, Nm = 32, kt_rm = 1, 450 K), Nc = {settings['nc']} (rc = {first['model'].rc:.3f} nm), Cw = 1, chains of Nb = {nb} "
+        f"HDPE (Table 1, Nm = 32, kt_rm = {args.kt_rm:g}, 450 K), Nc = {settings['nc']} (rc = {first['model'].rc:.3f} nm), Cw = 1, chains of Nb = {nb} "
         f"particles, b = {b:.3f} nm, box {first['box'][0]:.2f} x {first['box'][1]:.2f} x {first['box'][2]:.2f} nm, "
         f"n = {first['n_mean']:.4f} nm^-3, NVT Euler at {settings['dt_fraction']} x the estimated critical step (kernel + chi + springs). "
         f"Longest Rouse time tau_R = {first['tau_rouse'] / 1e3:.1f} ns; equilibration {settings['equilibration_rouse']} tau_R, "
