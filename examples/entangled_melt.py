@@ -303,10 +303,33 @@ def plateau(scene, r):
             "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum())}
 
 
+#: The window of g1's reptation regime, fixed before looking: from this many tau_e to this fraction of tau_1.
+G1_WINDOW_TAU_E, G1_WINDOW_TAU_1 = 10.0, 1.0 / 3.0
+
+
+def g1_window_slope(scene, r):
+    """g1's mean slope ln(g1(t2)/g1(t1))/ln(t2/t1) over 10 tau_e <= t <= tau_1/3, and Rouse's; None if the window is empty.
+
+    The error treats the two lags' errors as independent; they are positively correlated, so it is an upper bound.
+    """
+    t = np.array(r["lags_ps"])
+    t1, t2 = G1_WINDOW_TAU_E * entanglement_time(scene, r), G1_WINDOW_TAU_1 * r["tau1_ps"]
+    i, j = int(np.searchsorted(t, t1)), int(np.searchsorted(t, t2)) - 1
+    if i < 1 or j <= i or t[j] < 2 * t[i]:
+        return None
+    g, e = (np.array(a) for a in r["g1"])
+    rouse = np.array(r["g1_rouse"])
+    dlog = math.log(t[j] / t[i])
+    slope = math.log(g[j] / g[i]) / dlog
+    return {"from_ns": float(t[i] / 1e3), "to_ns": float(t[j] / 1e3),
+            "slope": [slope, math.hypot(e[j] / g[j], e[i] / g[i]) / dlog], "rouse_slope": math.log(rouse[j] / rouse[i]) / dlog}
+
+
 def summarise(scene, results):
     m = np.array([r["molar_mass"] for r in results])
     out = {"molar_mass": m.tolist(), "tau_e_ps": entanglement_time(scene, results[0]),
-           "plateau": {str(r["chain_length"]): _plain(plateau(scene, r)) for r in results}}
+           "plateau": {str(r["chain_length"]): _plain(plateau(scene, r)) for r in results},
+           "g1_window": {str(r["chain_length"]): g1_window_slope(scene, r) for r in results}}
     longest = plateau(scene, results[-1])
     if longest is not None:
         # M_e from the plateau, as Fetters et al. define it: G_N^0 = (4/5) rho R T / M_e
@@ -410,6 +433,17 @@ def write_markdown(path, args, results, summary, scene):
         parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in
                  ((f"{name}_exponent_all", "all lengths"), (f"{name}_exponent_longest3", "longest three")) if key in summary]
         lines.append(f"- {name} ~ M^a: " + "; ".join(parts) + f" ({theory}).")
+    lines += ["", f"## g1 between {G1_WINDOW_TAU_E:g} tau_e and tau_1/{1 / G1_WINDOW_TAU_1:g} (the window fixed in advance)", "",
+              "Mean slope d ln g1/d ln t over the window; error from the groups of chains, the two ends taken as independent "
+              "(an upper bound). Doi-Edwards: 1/4 between tau_e and the Rouse time; Rouse: 1/2.", "",
+              "| Nb | window [ns] | slope | (slope - 1/2)/error | Rouse's slope, same chains and window |", "|---|---|---|---|---|"]
+    for r in results:
+        g = summary["g1_window"][str(r["chain_length"])]
+        if g is None:
+            lines.append(f"| {r['chain_length']} | empty (tau_1/3 < 20 tau_e) | | | |")
+            continue
+        lines.append(f"| {r['chain_length']} | {g['from_ns']:.3g}-{g['to_ns']:.3g} | {g['slope'][0]:.3f} +- {g['slope'][1]:.3f} | "
+                     f"{(g['slope'][0] - 0.5) / g['slope'][1]:.1f} | {g['rouse_slope']:.3f} |")
     lines += ["", f"## The plateau (tau_e = {summary['tau_e_ps'] / 1e3:.3g} ns: the Rouse time of one entanglement strand of "
               "M_e/m beads)", "",
               "G(t) averaged over 3 tau_e <= t <= tau_d/3 (error: the mean of the lags' errors, an upper bound), and the Rouse "

@@ -96,3 +96,22 @@ def test_the_example_runs_quick(tmp_path, capsys):
     again = example().main(["--quick", "--no-progress", "--out", str(tmp_path)])
     assert capsys.readouterr().out.count("done earlier") == 2
     assert json.dumps(again, default=str) == json.dumps(summary, default=str)
+
+
+def test_window_slope_and_plateau_on_known_curves():
+    """A t^(1/4) g1 and a flat G(t) come back as 1/4 and the flat value, over the windows fixed in the example."""
+    module, scene = example(), entangled_polyethylene()
+    t = np.arange(4000) * 1.6e3  # ps
+    r = {"lags_ps": t, "g1": (3.0 * t**0.25, 0.01 * t**0.25 + 1e-9), "g1_rouse": 2.0 * t**0.5, "tau1_ps": 6.2e5,
+         "zeta": 2.0e4, "b_nm": 2.32, "kT": 3.74, "g_times_ps": t, "G": np.full(len(t), 0.9), "G_error": np.full(len(t), 0.1),
+         "G_rouse": np.full(len(t), 0.3), "tau_d_ps": [7.0e5, 1.0]}
+    window = module.g1_window_slope(scene, r)
+    tau_e = module.entanglement_time(scene, r)
+    assert window["from_ns"] * 1e3 >= 10 * tau_e and window["to_ns"] * 1e3 <= 6.2e5 / 3
+    assert window["slope"][0] == pytest.approx(0.25, abs=1e-12) and window["rouse_slope"] == pytest.approx(0.5, abs=1e-12)
+    assert window["slope"][1] == pytest.approx(math.sqrt(2) * 0.01 / 3.0 / math.log(window["to_ns"] / window["from_ns"]), rel=1e-6)
+    flat = module.plateau(scene, r)
+    assert flat["G"].value == pytest.approx(0.9 * module.MPA) and flat["G_rouse"] == pytest.approx(0.3 * module.MPA)
+    assert flat["to_ns"] * 1e3 <= 7.0e5 / 3 and flat["from_ns"] * 1e3 >= 3 * tau_e
+    r["tau1_ps"] = 10 * tau_e  # a chain too short for the window
+    assert module.g1_window_slope(scene, r) is None
