@@ -81,6 +81,7 @@ def parse(argv=None):
     parser.add_argument("--stress-interval", type=int, default=50, help="steps between stress samples")
     parser.add_argument("--timestep-fraction", type=float, default=0.1, help="dt / dt_crit")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--entanglement-mass", type=float, help="SlipSprings(entanglement_mass=...) in g/mol (default: polyethylene's)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="write the summary from the OUT/Nb*.json of the chain lengths, run nothing")
     args = parser.parse_args(argv)
@@ -255,7 +256,8 @@ def _plain(value):
 def main(argv=None):
     args = parse(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    scene = entangled_polyethylene()
+    options = {} if args.entanglement_mass is None else {"entanglement_mass": args.entanglement_mass * unit.dalton}
+    scene = entangled_polyethylene(**options)
     results = []
     for nb in args.chain_lengths:
         path = args.out / f"Nb{nb}.json"
