@@ -340,13 +340,17 @@ def summarise(scene, results):
         g = longest["G"]
         m_e = 0.8 * rho_rt * 1e3 / (g.value * 1e6)
         out["M_e_from_plateau"] = [m_e, m_e * g.error / g.value]
+    decayed = np.array([r["tau_d_reached"] for r in results])
+    out["decayed_chain_lengths"] = [r["chain_length"] for r in results if r["tau_d_reached"]]
     for name, key in (("D_cm", "d_cm_nm2_ps"), ("tau_d", "tau_d_ps"), ("eta_0", "viscosity_kj_mol_nm3_ps")):
-        y = np.array([r[key][0] for r in results])
-        e = np.array([r[key][1] for r in results])
-        if len(results) >= 2 and np.all(y > 0) and np.all(e > 0):
-            out[f"{name}_exponent_all"] = _plain(power_law_fit(m, y, e))
-            if len(results) >= 3:
-                out[f"{name}_exponent_longest3"] = _plain(power_law_fit(m[-3:], y[-3:], e[-3:]))
+        # tau_d and eta_0 are integrals cut where the run ended when the correlation had not decayed: lower bounds, not fitted
+        use = np.ones(len(results), dtype=bool) if name == "D_cm" else decayed
+        y = np.array([r[key][0] for r in results])[use]
+        e = np.array([r[key][1] for r in results])[use]
+        if len(y) >= 2 and np.all(y > 0) and np.all(e > 0):
+            out[f"{name}_exponent_all"] = _plain(power_law_fit(m[use], y, e))
+            if len(y) >= 3:
+                out[f"{name}_exponent_longest3"] = _plain(power_law_fit(m[use][-3:], y[-3:], e[-3:]))
     return out
 
 
@@ -354,14 +358,15 @@ def plot(out, results):
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     for r in results:
         t = np.array(r["g_times_ps"]) / 1e3
-        g, e = np.array(r["G"]) * 1.6605e-3, np.array(r["G_error"]) * 1.6605e-3  # kJ/mol/nm^3 -> MPa
+        g, e = np.array(r["G"]) * MPA, np.array(r["G_error"]) * MPA
         line = ax[0].errorbar(t, g, yerr=e, fmt="o", ms=3, label=f"Nb = {r['chain_length']}")
-        ax[0].plot(t, np.array(r["G_rouse"]) * 1.6605e-3, "-", color=line[0].get_color(), lw=0.8)
+        ax[0].plot(t, np.array(r["G_rouse"]) * MPA, "-", color=line[0].get_color(), lw=0.8)
         w = np.array(r["omega_per_ps"]) * 1e3
-        ax[1].errorbar(w, np.array(r["storage"]) * 1.6605e-3, yerr=np.array(r["storage_error"]) * 1.6605e-3, fmt="o-", ms=3,
+        ax[1].errorbar(w, np.array(r["storage"]) * MPA, yerr=np.array(r["storage_error"]) * MPA, fmt="o-", ms=3,
                        color=line[0].get_color(), label=f"G' Nb = {r['chain_length']}")
-        ax[1].errorbar(w, np.array(r["loss"]) * 1.6605e-3, yerr=np.array(r["loss_error"]) * 1.6605e-3, fmt="s--", ms=3,
-                       color=line[0].get_color(), label=f"G''")
+        ax[1].errorbar(w, np.array(r["loss"]) * MPA, yerr=np.array(r["loss_error"]) * MPA, fmt="s--", ms=3,
+                       color=line[0].get_color(), label="G''")
+    ax[0].set_ylim(0.05, None)  # lags whose G is inside its noise (error bars reaching below zero) are cut at the bottom
     ax[0].set(xscale="log", yscale="log", xlabel="t [ns]", ylabel="G(t) [MPa]", title="G(t); lines: Rouse, same chains")
     ax[1].set(xscale="log", yscale="log", xlabel=r"$\omega$ [1/ns]", ylabel="G', G'' [MPa]")
     ax[0].legend(fontsize=8)
@@ -380,7 +385,7 @@ def plot(out, results):
         ax[1].errorbar(mid / 1e3, s, yerr=se, fmt="o-", ms=3, color=line.get_color(), label=f"Nb = {r['chain_length']}")
     for level, text in ((0.5, "Rouse 1/2"), (0.25, "reptation 1/4")):
         ax[1].axhline(level, color="grey", lw=0.6, ls="--")
-        ax[1].text(ax[1].get_xlim()[0] if False else 1e-3, level + 0.01, text, fontsize=7)
+        ax[1].text(0.02, level + 0.01, text, fontsize=7, transform=ax[1].get_yaxis_transform())
     ax[0].set(xscale="log", yscale="log", xlabel="t [ns]", ylabel="g1(t) [nm$^2$]", title="middle bead; dotted: Rouse")
     ax[1].set(xscale="log", xlabel="t [ns]", ylabel="d ln g1 / d ln t", ylim=(0, 1.1))
     ax[0].legend(fontsize=8)
@@ -393,7 +398,7 @@ def plot(out, results):
     for k, (key, ref, label) in enumerate((("d_cm_nm2_ps", "d_rouse_nm2_ps", "D_cm [nm$^2$/ns]"),
                                             ("tau_d_ps", "tau_d_rouse_ps", r"$\tau_d$ [ns]"),
                                             ("viscosity_kj_mol_nm3_ps", "rouse_viscosity_kj_mol_nm3_ps", r"$\eta_0$ [Pa s]"))):
-        scale = {0: 1e3, 1: 1e-3, 2: 1.6605e-6}[k]
+        scale = {0: 1e3, 1: 1e-3, 2: MPA * 1e-6}[k]  # nm^2/ps -> nm^2/ns; ps -> ns; kJ/mol/nm^3 ps -> Pa s
         y = np.array([r[key] for r in results])
         ax[k].errorbar(m, y[:, 0] * scale, yerr=y[:, 1] * scale, fmt="o", label="slip-springs")
         ax[k].plot(m, np.array([r[ref] for r in results]) * scale, "--", label="Rouse, same chains")
@@ -429,7 +434,10 @@ def write_markdown(path, args, results, summary, scene):
             f"{'' if r['tau_d_reached'] else ' (not decayed)'} | {td[0] / r['tau_d_rouse_ps']:.3f} +- {td[1] / r['tau_d_rouse_ps']:.3f} | "
             f"{eta[0] * 1.6605e-6:.3g} +- {eta[1] * 1.6605e-6:.2g} | {eta[0] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} +- "
             f"{eta[1] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} |")
-    lines += ["", "Power laws, weighted least squares in logs (error from the fit):", ""]
+    lines += ["", "Power laws, weighted least squares in logs (error from the fit). tau_d and eta_0 are fitted only over the chain "
+              f"lengths whose end-to-end correlation fell below 0.05 within half the run ({summary['decayed_chain_lengths']}); "
+              "elsewhere the integrals stop where the run did and are lower bounds. D_cm is the slope of g3 over the last half "
+              "of the lags used; where that lies before tau_d, g3 is not yet diffusive there and D_cm is biased low.", ""]
     for name, theory in (("D_cm", "Rouse -1, reptation -2"), ("tau_d", "Rouse 2, reptation 3-3.4"),
                          ("eta_0", "Rouse 1, reptation 3-3.4")):
         parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in
