@@ -414,7 +414,8 @@ def write_markdown(path, args, results, summary, scene):
     lines = [
         "# An entangled polyethylene-like melt: dynamics and stress relaxation with slip-springs",
         "",
-        f"Command: `NUMBA_NUM_THREADS=1 {args.command}`",
+        "Commands (the runs; then the summary): " + "; ".join(
+            f"`NUMBA_NUM_THREADS=1 {c}`" for c in dict.fromkeys([r["command"] for r in results] + [args.command])),
         f"Machine: {r0['machine']}; load average at the end of each run: "
         + ", ".join(f"{r['load_average']:.1f}" for r in results) + ".",
         "CPU time per chain length: " + ", ".join(f"Nb = {r['chain_length']}: {r['cpu_s']:.0f} s" for r in results)
