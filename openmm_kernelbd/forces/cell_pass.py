@@ -48,14 +48,22 @@ CELLS_PER_CUTOFF = 2
 _PAIR_CAPACITY_FACTOR = 1.3
 
 
-def jit(parallel: bool = False, inline: str = "never"):
+#: numba ``fastmath`` flags for the pair loops: ``contract`` lets LLVM fuse a*b + c into one
+#: FMA instruction (one rounding instead of two: results move by ~1e-16 relative),
+#: ``reassoc`` lets it reorder a loop's sums. Neither changes how NaN or inf propagate,
+#: and the compiled order is fixed, so results still do not depend on the thread count.
+#: Measured: docs/benchmarks/fma/.
+PAIR_FASTMATH = {"contract", "reassoc"}
+
+
+def jit(parallel: bool = False, inline: str = "never", fastmath=False):
     """``numba.njit`` with an on-disk cache where one can be written, without it where not."""
 
     def decorate(function):
         try:
-            return numba.njit(cache=True, parallel=parallel, inline=inline)(function)
+            return numba.njit(cache=True, parallel=parallel, inline=inline, fastmath=fastmath)(function)
         except RuntimeError:  # numba finds no writable cache directory
-            return numba.njit(parallel=parallel, inline=inline)(function)
+            return numba.njit(parallel=parallel, inline=inline, fastmath=fastmath)(function)
 
     return decorate
 
@@ -149,7 +157,7 @@ def _gather(gx, gy, gz, gj, xs, ys, zs, start, sx, sy, sz):
         gj[t] = start + t
 
 
-@jit()
+@jit(fastmath=PAIR_FASTMATH)
 def horner(coefficients, r):
     """sum_k coefficients[k] r^k, the tuple's length fixed at compile time."""
     value = coefficients[-1]
@@ -158,7 +166,7 @@ def horner(coefficients, r):
     return value
 
 
-@jit()
+@jit(fastmath=PAIR_FASTMATH)
 def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_rounding, chunk_cells, cutoff2, w_coefficients, g_coefficients, g_inverse, nsum, pair_first, pair_last, pair_j, pair_v, pair_count):
     """Pass 1 for the cells of chunk c: kernel sums ``nsum[c, k]`` (no self term) and the pair cache.
 

@@ -38,11 +38,11 @@ import openmm
 
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
-from .cell_pass import CellPairPass, jit, sort_into_cells, unsort_forces
+from .cell_pass import PAIR_FASTMATH, CellPairPass, jit, sort_into_cells, unsort_forces
 from .customgb import CW
 
 
-@jit(parallel=True)
+@jit(parallel=True, fastmath=PAIR_FASTMATH)
 def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials):
     """Pass 2: ``forces[c, k, :]`` per chunk from the pair cache and ``fprime = Cw df/dn``,
     and the chunk's virial ``virials[c, a, b] = sum d_a F_b`` (F the force on i from j)."""
