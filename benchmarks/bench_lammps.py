@@ -27,7 +27,8 @@ Then, per N and Nc, on the same random configuration at the reference density
 * LAMMPS ``lmp -in in.time``, 1 MPI rank: ``eam/alloy``, ``eam/alloy/opt``, and
   ``eam/alloy/omp`` with 2 OpenMP threads (``-sf omp -pk omp 2``), integrator
   ``fix brownian`` (overdamped Euler-Maruyama, the same dt and friction), neighbour
-  skin 3 Angstrom rebuilt every 10 steps (``neigh_modify every 10 delay 0 check no``):
+  list rebuilt on every step with a 1 Angstrom skin (``neigh_modify every 1 delay 0 check no``,
+  see SKIN_ANGSTROM for why):
   median of the ``Loop time`` of repeated ``run k`` commands after a warm-up run.
 
 The table writer is ``openmm_kernelbd.export.lammps`` (``write_setfl``). LAMMPS is the
@@ -67,8 +68,15 @@ LAMMPS_REQUIREMENT = "lammps[mpi]==2025.7.22.4.0"
 
 KJ_PER_KCAL = 4.184  # LAMMPS units real: kcal/mol (thermochemical calorie)
 ANGSTROM_PER_NM = 10.0
-SKIN_ANGSTROM = 3.0
-NEIGH_EVERY = 10
+#: LAMMPS's neighbour list: rebuilt on every step, so that it is exact whatever the skin.
+#: At 0.1 dt_crit a particle moves 1.7 A per component per step and the largest single
+#: step of 2000-16 000 particles is 7-10 A: the list this script used before (skin 3 A,
+#: every 10 steps, check no) went stale within a step (LAMMPS counted every build as
+#: dangerous), and a skin that covers the displacement (>= 2 x 10 A, checked every step)
+#: holds 4-6 times the pairs and was slower than rebuilding every step
+#: (docs/benchmarks/lammps_fair/, benchmarks/bench_lammps_fair.py).
+SKIN_ANGSTROM = 1.0
+NEIGH_EVERY = 1
 
 #: setfl grid (openmm_kernelbd.export.lammps): Nr points for w(r) on [0, rc], Nrho points for F on
 #: [0, RHO_MAX_FACTOR nr]: with these the LAMMPS energy matches the numba backend to 2e-13 - 1.4e-12
@@ -407,8 +415,8 @@ def markdown(rows, checks, breakdowns, info, command, quick, elapsed) -> str:
         "BrownianIntegrator, dt = 0.1 dt_crit, median ms per `simulation.step(k)`, the four OpenMM "
         "timings taken round-robin; 'threads' is the platform's 'Threads' (and the numba thread count). "
         "LAMMPS: `lmp -in` on 1 MPI rank, `units real`, the setfl table below, `fix brownian` "
-        "(overdamped Euler, same dt and friction), neighbour skin 3 A rebuilt every 10 steps "
-        "(`neigh_modify every 10 delay 0 check no`), median of the `Loop time` of repeated `run k` "
+        f"(overdamped Euler, same dt and friction), neighbour skin {SKIN_ANGSTROM:g} A rebuilt every {NEIGH_EVERY} step(s) "
+        f"(`neigh_modify every {NEIGH_EVERY} delay 0 check no`), median of the `Loop time` of repeated `run k` "
         "after a warm-up run; /omp with `-sf omp -pk omp 2`. Both step times include the integrator; "
         "the numba step also includes OpenMM's PythonForce round trip (0.3-0.4 ms at N = 2000, "
         "1.2-1.4 ms at 16000, see bench_force.md).",
@@ -484,7 +492,7 @@ def markdown(rows, checks, breakdowns, info, command, quick, elapsed) -> str:
         lines += [
             "## Where LAMMPS spends its step (last repeat, ms per step, from the MPI task timing breakdown)",
             "",
-            "| N / Nc | style | Pair (both passes) | Neigh (rebuild every 10) | Comm (ghosts) | Modify (fix brownian) | Other |",
+            "| N / Nc | style | Pair (both passes) | Neigh (list builds) | Comm (ghosts) | Modify (fix brownian) | Other |",
             "|---|---|---|---|---|---|---|",
         ]
         for (n, nc), per_style in sorted(breakdowns.items()):

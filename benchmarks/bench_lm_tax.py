@@ -1,0 +1,177 @@
+"""Leimkuhler-Matthews' cost per step over Euler on the numba backend, and what bounds it.
+
+For each N (Table 1 HDPE melt, Nm = 32, kt_rm = 1, Nc = 128, NVT, dt = 0.1
+dt_crit, OpenMM CPU platform with ``Threads`` 1 and one numba thread) the script
+times, interleaved in one process (``--repeats`` rounds, each variant ``k`` steps
+per round, CPU time ``time.process_time``):
+
+* ``euler``: the model's Simulation with ``integrator="euler"`` (OpenMM's BrownianIntegrator);
+* ``leimkuhler-matthews``: the same with the package's LM CustomIntegrator;
+* ``BrownianIntegrator, zero force`` and ``LM, zero force``: the two integrators
+  alone on the same N particles (a ``CustomExternalForce("0")``), so that their
+  difference is the CustomIntegrator's own per-DOF cost;
+* ``numpy: 3N Gaussians``: ``Generator.standard_normal`` into a kept (N, 3)
+  array, what drawing LM's noise outside OpenMM would cost per step.
+
+The tax is LM/Euler; the bound is the zero-force difference: LM evaluates the
+force once per step like Euler, so whatever LM costs beyond Euler is its
+integrator's per-DOF expression evaluation, which the zero-force pair isolates.
+Run with ``NUMBA_NUM_THREADS=1``::
+
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --out docs/benchmarks/lm_tax
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out /tmp/lm_tax
+
+Writes ``lm_tax.md`` and ``lm_tax.csv`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import openmm
+import openmm.unit as unit
+
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
+from openmm_kernelbd.integrators import euler_maruyama_integrator, leimkuhler_matthews_integrator
+from openmm_kernelbd.provenance import describe_machine
+from openmm_kernelbd.scenes import hdpe_melt
+from openmm_kernelbd.scripting import command_line, script_parser
+
+HERE = Path(__file__).resolve().parent
+
+
+def model_simulation(n_particles: int, nc: int, integrator: str):
+    scene = hdpe_melt(32, 1.0)
+    model = KernelBDModel(scene.fluid, n_neighbors=nc)
+    probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
+    dt = 0.1 * critical_timestep(model, probe)
+    dynamics = BrownianDynamics(timestep=dt, friction=scene.friction, integrator=integrator)
+    simulation = model.create_simulation(
+        n_particles, dynamics, platform="CPU", platform_properties={"Threads": "1"},
+        positions="random", seed=1, backend="numba",
+    )  # fmt: skip
+    return simulation
+
+
+def zero_force_context(n_particles: int, integrator: openmm.Integrator, box_nm: float):
+    """N particles of the melt's mass with a zero force, on the CPU platform, one thread."""
+    system = openmm.System()
+    mass = hdpe_melt(32, 1.0).fluid.mass
+    for _ in range(n_particles):
+        system.addParticle(mass)
+    system.setDefaultPeriodicBoxVectors(*(np.eye(3) * box_nm))
+    system.addForce(openmm.CustomExternalForce("0"))
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("CPU"), {"Threads": "1"})
+    context.setPositions(np.random.default_rng(1).uniform(0.0, box_nm, (n_particles, 3)))
+    return context
+
+
+class _Gaussians:
+    """``step(k)``: k draws of 3N standard Gaussians into a kept array."""
+
+    def __init__(self, n_particles):
+        self.rng, self.out = np.random.default_rng(1), np.empty((n_particles, 3))
+
+    def step(self, k):
+        for _ in range(k):
+            self.rng.standard_normal(out=self.out)
+
+
+def run_size(n_particles, nc, repeats, seconds, out=print):
+    euler = model_simulation(n_particles, nc, "euler")
+    lm = model_simulation(n_particles, nc, "leimkuhler-matthews")
+    box = euler.topology.getPeriodicBoxVectors()[0][0].value_in_unit(unit.nanometer)
+    integrator = euler.integrator
+    settings = (integrator.getTemperature(), integrator.getFriction(), integrator.getStepSize())
+    zero_euler = zero_force_context(n_particles, euler_maruyama_integrator(*settings), box)
+    zero_lm = zero_force_context(n_particles, leimkuhler_matthews_integrator(*settings), box)
+    variants = {
+        "euler": euler.step,
+        "leimkuhler-matthews": lm.step,
+        "BrownianIntegrator, zero force": zero_euler.getIntegrator().step,
+        "LM, zero force": zero_lm.getIntegrator().step,
+        "numpy: 3N Gaussians": _Gaussians(n_particles).step,
+    }
+    steps = {}
+    for name, step in variants.items():
+        step(3)  # compile, size buffers, draw R_0
+        start = time.process_time()
+        step(3)
+        steps[name] = max(3, round(seconds / max((time.process_time() - start) / 3, 1e-7)))
+    samples = {name: [] for name in variants}
+    load = os.getloadavg()[0]
+    for _ in range(repeats):
+        for name, step in variants.items():
+            start = time.process_time()
+            step(steps[name])
+            samples[name].append((time.process_time() - start) / steps[name])
+    load_after = os.getloadavg()[0]
+    rows = []
+    for name, s in samples.items():
+        rows.append({"N": n_particles, "Nc": nc, "variant": name, "cpu_ms_median": 1e3 * statistics.median(s),
+                     "cpu_ms_min": 1e3 * min(s), "steps": steps[name] * repeats, "repeats": repeats,
+                     "load_before": load, "load_after": load_after})  # fmt: skip
+        out(f"N = {n_particles}: {name}: {rows[-1]['cpu_ms_median']:.3f} CPU ms/step (min {rows[-1]['cpu_ms_min']:.3f}), load {load:.1f}")
+    return rows
+
+
+def markdown(rows, command, machine) -> str:
+    get = {(r["N"], r["variant"]): r for r in rows}
+    lines = [
+        "# Leimkuhler-Matthews over Euler on the numba backend",
+        "",
+        f"Made by `{command}` on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.",
+        "",
+        f"Machine: {machine}; 1-min load average before / after each size in the table.",
+        "",
+        "Table 1 HDPE melt (Nm = 32, kt_rm = 1), Nc = 128, NVT, dt = 0.1 dt_crit, OpenMM CPU platform, "
+        "`Threads` 1, one numba thread. CPU ms per step (`time.process_time`), the variants interleaved.",
+        "",
+        "| N | variant | CPU ms/step, median | CPU ms/step, min | steps | load before / after |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['N']} | {r['variant']} | {r['cpu_ms_median']:.3f} | {r['cpu_ms_min']:.3f} | {r['steps']} | "
+                     f"{r['load_before']:.1f} / {r['load_after']:.1f} |")
+    lines += ["", "| N | LM / Euler (median) | LM / Euler (min) | LM - Euler, ms (median) | "
+              "zero-force LM - Brownian, ms (median) | numpy 3N Gaussians, ms (median) |", "|---|---|---|---|---|---|"]
+    for n in sorted({r["N"] for r in rows}):
+        e, m = get[(n, "euler")], get[(n, "leimkuhler-matthews")]
+        ze, zm = get[(n, "BrownianIntegrator, zero force")], get[(n, "LM, zero force")]
+        g = get[(n, "numpy: 3N Gaussians")]
+        lines.append(f"| {n} | {m['cpu_ms_median'] / e['cpu_ms_median']:.3f} | {m['cpu_ms_min'] / e['cpu_ms_min']:.3f} | "
+                     f"{m['cpu_ms_median'] - e['cpu_ms_median']:.3f} | {zm['cpu_ms_median'] - ze['cpu_ms_median']:.3f} | "
+                     f"{g['cpu_ms_median']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = script_parser(__doc__, out=HERE.parent / "docs" / "benchmarks" / "lm_tax", quick="N = 600, Nc = 32, 3 repeats")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
+    parser.add_argument("--nc", type=int, default=128)
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--seconds", type=float, default=0.3, help="CPU seconds of one variant's turn in a round")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.sizes, args.nc, args.repeats, args.seconds = [600], 32, 3, 0.02
+    rows = []
+    for n in args.sizes:
+        rows += run_size(n, args.nc, args.repeats, args.seconds)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "lm_tax.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine()))
+    with open(args.out / "lm_tax.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
