@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from openmm_kernelbd import units
 from openmm_kernelbd.export import lammps as lammps_input
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scripting import command_line, script_parser
@@ -170,7 +171,7 @@ def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module
     integrator = simulation.integrator
     dt_ps = integrator.getStepSize().value_in_unit(unit.picosecond)
     gamma_ps = integrator.getFriction().value_in_unit(unit.picosecond**-1)
-    kt = 0.0083144626 * model.fluid.kelvin  # kJ/mol
+    kt = units.R_KJ * model.fluid.kelvin  # kJ/mol, the constant the integrators use
     sigma = math.sqrt(2.0 * kt * dt_ps / (model.fluid.mass * gamma_ps))  # nm per component (zeta = m gamma)
     simulation.step(3)  # compile, size buffers
     largest = single_step_displacements(simulation, 10)
@@ -192,7 +193,8 @@ def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module
     base = 2.0 * ANGSTROM_PER_NM * max(d1_run, d1)  # the smallest skin with no dangerous build, A
     settings = [("old: skin 3 A, every 10, check no", OLD_SKIN_ANGSTROM, OLD_EVERY, False),
                 ("old skin, every 10, check yes", OLD_SKIN_ANGSTROM, OLD_EVERY, True),
-                ("rebuild every step: skin 1 A, every 1, check no", 1.0, 1, False)]
+                ("rebuild every step: skin 1 A, every 1, check no", 1.0, 1, False),
+                ("rebuild every step: skin 0.3 A, every 1, check no", 0.3, 1, False)]
     settings += [(f"skin {f:g} x 2 d1 = {f * base:.1f} A, every 1, check yes", f * base, 1, True) for f in skin_factors]
     scan = []
     load = os.getloadavg()[0]
@@ -230,7 +232,7 @@ def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module
     steps = {}
     for name, step in codes.items():
         one, _ = cpu_per_step(step, 2)
-        steps[name] = max(2, round(seconds / one))
+        steps[name] = max(10, round(seconds / one))  # >= 10: the set-up subtracted stays a small correction
     samples = {name: ([], []) for name in codes}
     # Every LAMMPS `run k` starts with a set-up (a list build and a force call) that
     # OpenMM's step(k) does not pay: its CPU time, from a `run 0` in each round, is
