@@ -40,3 +40,27 @@ def test_round_trip_quick(tmp_path):
     run("bench_round_trip.py", tmp_path)
     table = (tmp_path / "round_trip.md").read_text()
     assert "PythonForce, reads as the backend" in table and "| 500 |" in table
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_lm_tax_quick(tmp_path):
+    run("bench_lm_tax.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "lm_tax.csv")))
+    assert [row["variant"] for row in rows] == ["euler", "leimkuhler-matthews", "BrownianIntegrator, zero force",
+                                                "LM, zero force", "numpy: 3N Gaussians"]  # fmt: skip
+    for row in rows:
+        assert 0 < float(row["cpu_ms_min"]) <= float(row["cpu_ms_median"])
+    ratios = (tmp_path / "lm_tax.md").read_text().splitlines()[-1].split("|")
+    euler, lm = float(rows[0]["cpu_ms_median"]), float(rows[1]["cpu_ms_median"])
+    assert float(ratios[2]) == pytest.approx(lm / euler, abs=1e-3)  # the table's LM / Euler is the rows'
+
+
+def test_compare_before_finds_the_committed_code_equal_to_rounding(tmp_path):
+    # Against HEAD the two calls run the same code (or this tree's uncommitted edits): the
+    # differences are rounding at most, far inside the 1e-12 that a reordering may cost.
+    out = tmp_path / "agreement.md"
+    subprocess.run([sys.executable, str(REPO / "benchmarks" / "compare_before.py"), "--quick", "--before", "HEAD",
+                    "--out", str(out)], check=True, capture_output=True, text=True, cwd=REPO, timeout=300)  # fmt: skip
+    row = out.read_text().splitlines()[-1].split("|")
+    assert row[1].strip() == "600 / 32"
+    assert all(float(cell) < 1e-12 for cell in row[2:5])
