@@ -29,7 +29,7 @@ computes a different (wrong) force and its times are optimistic. This script
 Run with ``NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1``::
 
     NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 python benchmarks/bench_lammps_fair.py --out docs/benchmarks/lammps_fair
-    NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 python benchmarks/bench_lammps_fair.py --quick --out /tmp/fair
+    NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 python benchmarks/bench_lammps_fair.py --quick --out fair-quick
 
 Writes ``lammps_fair.md`` and ``lammps_fair.csv`` to ``--out``.
 """

@@ -19,7 +19,7 @@ integrator's per-DOF expression evaluation, which the zero-force pair isolates.
 Run with ``NUMBA_NUM_THREADS=1``::
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --out docs/benchmarks/lm_tax
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out /tmp/lm_tax
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out lm-tax-quick
 
 Writes ``lm_tax.md`` and ``lm_tax.csv`` to ``--out``.
 """
