@@ -60,13 +60,13 @@ PLATEAU_START_TAU_E, PLATEAU_END_TAU_D = 3.0, 1.0 / 3.0
 #: literature search; "recalled": from memory, not read from a source at hand: check before quoting.
 EXPERIMENT = {
     "G_N0_MPa": (2.6, "Fetters, Lohse, Richter, Witten, Zirkel, Macromolecules 27, 4639 (1994), PE at 413 K", "recalled"),
-    "M_e": (828.0, "same (M_e = 4 rho R T / (5 G_N^0))", "recalled"),
+    "M_e": (828.0, "Fetters et al. 1994, as above (M_e = 4 rho R T / (5 G_N^0))", "recalled"),
     "D_exponent": (-2.4, "Tao, Lodge, von Meerwall, Macromolecules 33, 1747 (2000), hydrogenated polybutadiene, M/M_e >= 3 "
                          "(+-0.1; -2.28 +- 0.05 over seven polymers)", "read"),
-    "eta_exponent": (3.4, "same (+-0.1)", "read"),
+    "eta_exponent": (3.4, "Tao, Lodge, von Meerwall 2000, as above (+-0.1)", "read"),
     "D_exponent_pearson": (-2.0, "Pearson, Ver Strate, von Meerwall, Schilling, Macromolecules 20, 1133 (1987), PE near 448 K",
                            "recalled"),
-    "eta_exponent_pearson": (3.6, "same", "recalled"),
+    "eta_exponent_pearson": (3.6, "Pearson et al. 1987, as above", "recalled"),
 }
 
 
