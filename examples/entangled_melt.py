@@ -39,7 +39,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import openmm.unit as unit  # noqa: E402
 
-from openmm_kernelbd import StabilityGuard, StressReporter, analysis, critical_timestep, run, stress_relaxation  # noqa: E402
+from openmm_kernelbd import KernelBDModel, StabilityGuard, StressReporter, analysis, critical_timestep, run, stress_relaxation  # noqa: E402
 from openmm_kernelbd.analysis import rouse  # noqa: E402
 from openmm_kernelbd.analysis.statistics import Estimate  # noqa: E402
 from openmm_kernelbd.forces.slip_springs import live_springs  # noqa: E402
@@ -82,6 +82,7 @@ def parse(argv=None):
     parser.add_argument("--timestep-fraction", type=float, default=0.1, help="dt / dt_crit")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--entanglement-mass", type=float, help="SlipSprings(entanglement_mass=...) in g/mol (default: polyethylene's)")
+    parser.add_argument("--no-slip-springs", action="store_true", help="the same melt and time step without slip-springs")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="write the summary from the OUT/Nb*.json of the chain lengths, run nothing")
     args = parser.parse_args(argv)
@@ -132,9 +133,10 @@ def rouse_end_to_end_correlation(t, nb, b, zeta, kT):
 
 def simulate(scene, nb, args):
     """One NVT run of ``args.beads // nb`` chains of ``nb``; returns the stored frames and the stress correlators."""
-    model, b = scene.model, scene.bond_length
-    probe = scene.dynamics
-    dynamics = type(probe)(timestep=args.timestep_fraction * critical_timestep(model, probe, bond_length=b),
+    b, probe = scene.bond_length, scene.dynamics
+    # without slip-springs: the same melt at the same time step (that of the model with them), for the comparison
+    model = KernelBDModel(scene.melt.fluid, n_neighbors=scene.model.n_neighbors) if args.no_slip_springs else scene.model
+    dynamics = type(probe)(timestep=args.timestep_fraction * critical_timestep(scene.model, probe, bond_length=b),
                            friction=probe.friction)
     chains = max(2, args.beads // nb)
     n = chains * nb
@@ -160,7 +162,7 @@ def simulate(scene, nb, args):
         middle.append(x[:, nb // 2])
         ends.append(x[:, -1] - x[:, 0])
         com.append(x.mean(axis=1))
-        springs.append(len(live_springs(simulation).pairs))
+        springs.append(0 if args.no_slip_springs else len(live_springs(simulation).pairs))
         if not args.no_progress and (k + 1) % report_every == 0:
             print(f"  Nb = {nb}: {(k + 1) * args.frames}/{steps} steps", flush=True)
     simulation.reporters.remove(stress)
@@ -168,7 +170,7 @@ def simulate(scene, nb, args):
     volume = float(box[0][0] * box[1][1] * box[2][2])
     info = {"chains": chains, "n": n, "dt_ps": dynamics.dt, "zeta": zeta, "kT": kT, "b_nm": b_nm, "tau1_ps": tau1,
             "steps": steps, "equilibration_steps": equilibration, "volume_nm3": volume, "box_nm": float(box[0][0]),
-            "kmc_counts": live_springs(simulation).counts}
+            "kmc_counts": {} if args.no_slip_springs else live_springs(simulation).counts, "slip_springs": not args.no_slip_springs}
     return info, np.array(middle), np.array(ends), np.array(com), np.array(springs), stress.correlators
 
 
@@ -206,7 +208,7 @@ def analyse(scene, nb, args, info, middle, ends, com, springs, correlators):
     middle_rouse = rouse_middle_msd(lags, nb, b, zeta, kT)
     return {
         "chain_length": nb, "molar_mass": nb * scene.model.fluid.mass, **info, "frame_ps": frame_ps,
-        "springs_per_chain": analysis.block_average(springs / chains),
+        "springs_per_chain": analysis.block_average(springs / chains) if springs.any() else Estimate(0.0, 0.0),
         "target_springs_per_chain": 0.5 * nb * scene.model.fluid.mass / scene.slip_springs.entanglement_mass,
         "lags_ps": lags, "g1": g1, "g1_rouse": middle_rouse, "g3": g3,
         "d_cm_nm2_ps": d_cm, "d_rouse_nm2_ps": rouse.center_of_mass_diffusion(nb, zeta, kT),
@@ -421,7 +423,8 @@ def write_markdown(path, args, results, summary, scene):
         "CPU time per chain length: " + ", ".join(f"Nb = {r['chain_length']}: {r['cpu_s']:.0f} s" for r in results)
         + " (one thread).",
         f"Scene: `scenes.entangled_polyethylene()`; dt = {r0['dt_ps']:.4g} ps ({args.timestep_fraction} dt_crit), "
-        f"NVT, one run per chain length, seed {args.seed} + Nb.",
+        f"NVT, one run per chain length, seed {args.seed} + Nb. Slip-springs: "
+        f"{scene.slip_springs.describe() if r0.get('slip_springs', True) else 'none (--no-slip-springs; dt of the model with them)'}.",
         "",
         "| Nb | M [g/mol] | chains | box [nm] | springs/chain (target) | run [tau_1] | D_cm/D_Rouse | tau_d [ns] | tau_d/Rouse | eta_0 [Pa s] | eta_0/Rouse |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
