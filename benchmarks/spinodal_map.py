@@ -1,0 +1,334 @@
+"""The cavitation spinodal of the kernel fluid's NVT P(n) on the kt_r-Nc plane (issue 23).
+
+For each cell (a scene, i.e. a reduced compressibility kt_r, and an Nc) NVT runs from a
+uniform random start march down in density from the EoS density n_eos, in steps of
+``coarse_step(kt_r)``, until P rises as n falls (dP/dn < 0: past the minimum of P(n)). Two
+bisections between the last density on the rising branch and the first past it narrow that
+edge. The spinodal n_s (dP/dn = 0) is the vertex of a weighted quadratic fit to the lowest
+pressure of the scan and ``FIT_SIDE`` runs on each side of it, with errors (half the central 68 %
+interval) from Gaussian resampling of those pressures. The cross-check is S at the box's smallest k: on the homogeneous branch it
+is about kT dn/dP and rises smoothly as the slope falls; in a box that holds a cavity it
+jumps (scan.md: 20-2000x). The 1 atm root is the linear interpolation between the two
+densities of the rising branch that bracket it.
+
+Each run: N particles, dt = --dt-fraction of the estimated critical step, Euler, numba, one
+thread; P every 10 steps after the equilibration cut (block error), S(k) over the second
+half. Pressures are also given in units of n_ref kT, where every Helfand fluid with the same
+kt_r and Nc is the same model (docs/theory.md section 1).
+
+Rows go to spinodal_map.jsonl as they finish (one per run, then a 'done' row per cell; a rerun
+skips what is there). The cells (spinodal_cells.json), spinodal_map.md and spinodal_map.png are
+derived from the runs at the end (``--table-only``: from the jsonl alone).
+
+    python benchmarks/spinodal_map.py --out docs/pressure_curvature
+    python benchmarks/spinodal_map.py --quick --out /tmp/map
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import openmm.unit as unit
+
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes, units
+from openmm_kernelbd.pressure import pressure_by_volume_scaling
+from openmm_kernelbd.provenance import describe_machine
+from openmm_kernelbd.scripting import arguments_text, script_parser
+from openmm_kernelbd.stability import critical_timestep
+
+#: The scenes of the map: name -> a callable giving the Scene. Water (Table 2) and the Table 1
+#: melt at two kt_rm: kt_r = 6.4e-4, 3.1e-3, 6.4e-3, 3.1e-2 and 6.4e-2.
+SCENES = {
+    "W100t": lambda: scenes.scene("W100t"),
+    "hdpe-ktrm0.1": lambda: scenes.hdpe_melt(32, 0.1),
+    "W10t": lambda: scenes.scene("W10t"),
+    "hdpe-ktrm1": lambda: scenes.hdpe_melt(32, 1.0),
+    "W1t": lambda: scenes.scene("W1t"),
+}
+NEIGHBORS = (32, 64, 128)
+SAMPLE, FRAME, MAX_INDEX = 10, 100, 2
+#: Runs on each side of the lowest pressure that the local quadratic goes through.
+FIT_SIDE = 2
+#: Lowest density scanned [n_ref]: a cell whose branch reaches it has no spinodal in range.
+FLOOR = 0.80
+BISECTIONS = 2
+ATM_BAR = 1.01325
+
+
+def coarse_step(kt_r: float) -> float:
+    """The marching step in n/n_ref: 1 % for the stiff fluids (scan.md: the edge lies 1.5-3 %
+    below the root there), wider for soft ones, whose P(n) is flatter."""
+    return round(0.01 * max(1.0, math.sqrt(kt_r / 6.4e-3)), 3)
+
+
+def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
+    scene = SCENES[scene_name]()
+    model = KernelBDModel(scene.fluid, n_neighbors=nc)
+    probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe), friction=scene.friction)
+    n_ref = model.fluid.reference_number_density
+    box = (n_particles / (ratio * n_ref)) ** (1 / 3)
+    cpu = time.process_time()
+    simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, seed=seed, positions="random",
+                                         platform_properties={"Threads": "1"})
+    pressures, frames = [], []
+    for step in range(SAMPLE, steps + 1, SAMPLE):
+        simulation.step(SAMPLE)
+        pressures.append(pressure_by_volume_scaling(simulation.context, model, 1e-4))
+        if step > steps // 2 and step % FRAME == 0:
+            frames.append(simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer))
+    pressures = np.asarray(pressures)
+    p = analysis.block_average(pressures[analysis.detect_equilibration(pressures):])
+    k, s = analysis.structure_factor(np.asarray(frames), np.full(3, box), MAX_INDEX)
+    to_bar = units.as_pressure(1.0).value_in_unit(unit.bar)
+    reduced = n_ref * model.fluid.kT  # kJ/mol/nm^3
+    return dict(kind="run", scene=scene_name, kt_r=model.fluid.reduced_compressibility, nc=nc, n_over_nref=ratio,
+                particles=n_particles, steps=steps, dt_fraction=fraction, seed=seed, box_over_rc=box / model.rc,
+                pressure_bar=[p.value * to_bar, p.error * to_bar], pressure_nref_kt=[p.value / reduced, p.error / reduced],
+                atm_nref_kt=units.pressure(1 * unit.atmosphere, "pressure") / reduced,
+                n_eos_over_nref=model.fluid.equilibrium_number_density(units.pressure(1 * unit.atmosphere, "pressure")) / n_ref,
+                s_kmin=float(s.mean(axis=0)[0]), k_min_rc=float(k[0] * model.rc), cpu_s=time.process_time() - cpu,
+                loadavg=list(os.getloadavg()))
+
+
+def past_edge(row, previous) -> bool:
+    """Whether a run lies past the minimum of P(n): its pressure is above that of the denser run before it.
+
+    Not S(k_min) against a fixed factor: on the rising branch S(k_min) ~ kT dn/dP grows
+    10x and more as the slope flattens (W100t at Nc 32), with the box still homogeneous.
+    """
+    return previous is not None and row["pressure_bar"][0] > previous["pressure_bar"][0]
+
+
+def fit_spinodal(points, draws=4000, seed=0):
+    """Vertex of the weighted quadratic through (n, P, sigma_P) rows: n_s, P_s with resampled errors.
+
+    Returns None when the fit has no minimum (curvature not positive within its draws' median).
+    """
+    n = np.array([p[0] for p in points])
+    y = np.array([p[1] for p in points])
+    e = np.array([p[2] for p in points])
+    x = n - n.mean()
+    design = np.vstack([np.ones_like(x), x, x * x]).T / e[:, None]
+    rng = np.random.default_rng(seed)
+    samples = y[None, :] + e[None, :] * rng.standard_normal((draws, len(y)))
+    coef = np.linalg.lstsq(design, (samples / e[None, :]).T, rcond=None)[0]  # (3, draws)
+    a, b, c = coef
+    ok = c > 0
+    if ok.mean() < 0.5:
+        return None
+    a, b, c = a[ok], b[ok], c[ok]
+    vertex = n.mean() - b / (2 * c)
+    p_min = a - b * b / (4 * c)
+    best = np.linalg.lstsq(design, y / e, rcond=None)[0]
+    chi2 = float(np.sum(((design @ best) - y / e) ** 2))
+    # half the central 68 % interval, not the std: draws with a near-zero curvature throw the vertex far away
+    def spread(x):
+        low, mid, high = np.percentile(x, [15.87, 50, 84.13])
+        return [float(mid), float(0.5 * (high - low))]
+
+    return dict(n_s=spread(vertex), p_s=spread(p_min),
+                curvature_positive=float(ok.mean()), chi2=chi2, dof=len(y) - 3)
+
+
+def summarize(runs):
+    """One cell's summary row from its runs (sorted densest first)."""
+    runs = sorted(runs, key=lambda r: -r["n_over_nref"])
+    first = runs[0]
+    # the rising branch ends at the lowest pressure scanned: in the flat bottom of a soft
+    # cell's P(n) one noisy point above its denser neighbour would otherwise cut it short
+    lowest = min(range(len(runs)), key=lambda i: runs[i]["pressure_bar"][0])
+    homogeneous, cavitated = runs[:lowest + 1], runs[lowest + 1:]
+    atm = first["atm_nref_kt"]
+    root = s_root = None
+    for hi, lo in zip(homogeneous, homogeneous[1:]):
+        if root is None and hi["pressure_nref_kt"][0] >= atm >= lo["pressure_nref_kt"][0]:
+            f = (atm - lo["pressure_nref_kt"][0]) / (hi["pressure_nref_kt"][0] - lo["pressure_nref_kt"][0])
+            root = lo["n_over_nref"] + f * (hi["n_over_nref"] - lo["n_over_nref"])
+            s_root = lo["s_kmin"] + f * (hi["s_kmin"] - lo["s_kmin"])
+    cell = dict(kind="cell", scene=first["scene"], kt_r=first["kt_r"], nc=first["nc"], particles=first["particles"],
+                runs=len(runs), root_over_nref=root, s_kmin_root=s_root, n_eos_over_nref=first["n_eos_over_nref"],
+                last_homogeneous=homogeneous[-1]["n_over_nref"] if homogeneous else None,
+                first_cavitated=cavitated[0]["n_over_nref"] if cavitated else None,
+                p_min_bar=min(r["pressure_bar"][0] for r in runs), p_min_nref_kt=min(r["pressure_nref_kt"][0] for r in runs),
+                n_at_p_min=runs[lowest]["n_over_nref"],
+                s_kmin_first=first["s_kmin"], s_kmin_last_homogeneous=homogeneous[-1]["s_kmin"] if homogeneous else None,
+                s_kmin_first_cavitated=cavitated[0]["s_kmin"] if cavitated else None,
+                s_kmin_lowest=runs[-1]["s_kmin"],
+                lowest_scanned=runs[-1]["n_over_nref"], box_over_rc=first["box_over_rc"])
+    # the local quadratic: the lowest pressure and its FIT_SIDE neighbours on each side in density
+    window = runs[max(0, lowest - FIT_SIDE):lowest + FIT_SIDE + 1]
+    fit = fit_spinodal([(r["n_over_nref"], r["pressure_nref_kt"][0], r["pressure_nref_kt"][1]) for r in window]) \
+        if cavitated and len(window) >= 3 else None
+    if fit is not None:
+        fit["window"] = [window[-1]["n_over_nref"], window[0]["n_over_nref"]]
+    cell["fit"] = fit
+    if fit is not None:
+        to_bar = first["pressure_bar"][0] / first["pressure_nref_kt"][0]
+        cell["n_s"], cell["p_s_nref_kt"] = fit["n_s"], fit["p_s"]
+        cell["p_s_bar"] = [fit["p_s"][0] * to_bar, fit["p_s"][1] * to_bar]
+        if root is not None:
+            cell["margin"] = [(root - fit["n_s"][0]) / root, fit["n_s"][1] / root]  # (n_root - n_s)/n_root
+    return cell
+
+
+def scan_cell(scene_name, nc, args, rows, log, command):
+    """March down from n_eos, bisect the edge, and return this cell's runs."""
+    def run_at(ratio):
+        ratio = round(ratio, 5)
+        for r in rows:
+            if r.get("kind") == "run" and (r["scene"], r["nc"], r["n_over_nref"], r["particles"]) == (scene_name, nc, ratio, args.particles):
+                return r
+        row = one_run(scene_name, nc, ratio, args.particles, args.steps, args.dt_fraction, args.seed)
+        row["command"] = command
+        rows.append(row)
+        with log.open("a") as handle:
+            handle.write(json.dumps(row) + "\n")
+        print(f"{scene_name} Nc {nc} n/n_ref {ratio}: P {row['pressure_bar'][0]:.1f} ± {row['pressure_bar'][1]:.1f} bar, "
+              f"S(kmin) {row['s_kmin']:.3g}, {row['cpu_s']:.0f} CPU s", flush=True)
+        return row
+
+    scene = SCENES[scene_name]()
+    fluid = scene.fluid
+    start = fluid.equilibrium_number_density(units.pressure(1 * unit.atmosphere, "pressure")) / fluid.reference_number_density
+    step = coarse_step(fluid.reduced_compressibility)
+    if args.quick:
+        start, step = 0.985, 0.015
+    ratio, previous = round(start, 3), None
+    while True:
+        row = run_at(ratio)
+        if past_edge(row, previous):
+            low, high = ratio, previous["n_over_nref"]
+            break
+        jump = step
+        if previous is not None and row["pressure_bar"][0] > ATM_BAR:
+            # above the root, a secant step of 0.8 of the way to 1 atm (between 1 and 4 steps): the
+            # Nc = 32 roots lie 9-13 % below n_eos, and only the runs near and below the root matter
+            slope = (previous["pressure_bar"][0] - row["pressure_bar"][0]) / (previous["n_over_nref"] - ratio)
+            jump = min(max(0.8 * (row["pressure_bar"][0] - ATM_BAR) / slope, step), 4 * step) if slope > 0 else step
+        previous = row
+        ratio -= jump
+        if ratio < FLOOR - 1e-9 or (args.quick and ratio < start - step - 1e-9):
+            return [r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == (scene_name, nc, args.particles)]
+    for _ in range(0 if args.quick else BISECTIONS):
+        middle = run_at(0.5 * (low + high))
+        if past_edge(middle, run_at(high)):
+            low = middle["n_over_nref"]
+        else:
+            high = middle["n_over_nref"]
+    return [r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == (scene_name, nc, args.particles)]
+
+
+def _pm(pair, digits):
+    return "-" if pair is None else f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
+
+
+def write_md(cells, out, command):
+    lines = ["# The cavitation spinodal on the kt_r-Nc plane: the measured table (issue 23)", "",
+             f"Command: `{command}`  ", f"Machine: {describe_machine()}; CPU platform, numba, 1 thread; shared with other work "
+             "(load averages and CPU seconds per run in spinodal_map.jsonl).", "",
+             "n in units of n_ref. 'edge': the lowest pressure's density / the next lower density scanned (past the minimum "
+             "of P(n)); 'none': P still fell at the lowest density. n_s, P_s: the vertex of the local quadratic (one standard "
+             "error). margin = (n_root - n_s)/n_root; gap = 1 atm - P_s; S_root: S(k_min) at the root; "
+             "sigma_Nc = sqrt(S_root/Nc), the relative density fluctuation of a kernel volume.", "",
+             "| scene | kt_r | Nc | box/rc | runs | root (1 atm) | edge | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
+             "S_root | margin/sigma_Nc | chi2/dof |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(cells, key=lambda c: (c["nc"], c["kt_r"])):
+        edge = f"{c['n_at_p_min']:.4f} / {c['first_cavitated']:.4f}" if c["first_cavitated"] is not None \
+            else f"none to {c['lowest_scanned']:.3f} (P {c['p_min_bar']:.0f} bar)"
+        fit = c.get("fit")
+        gap = "-" if c.get("p_s_bar") is None else f"{ATM_BAR - c['p_s_bar'][0]:.0f}"
+        sigma = None if c["s_kmin_root"] is None else math.sqrt(c["s_kmin_root"] / c["nc"])
+        ratio = "-" if sigma is None or c.get("margin") is None else f"{c['margin'][0] / sigma:.1f}"
+        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['box_over_rc']:.2f} | {c['runs']} | "
+                     f"{'none' if c['root_over_nref'] is None else format(c['root_over_nref'], '.4f')} | {edge} | {_pm(c.get('n_s'), 4)} | "
+                     f"{_pm(c.get('p_s_bar'), 0)} | {_pm(c.get('p_s_nref_kt'), 2)} | {_pm(c.get('margin'), 4)} | {gap} | "
+                     f"{'-' if c['s_kmin_root'] is None else format(c['s_kmin_root'], '.3g')} | {ratio} | "
+                     f"{'-' if fit is None else format(fit['chi2'], '.1f') + '/' + str(fit['dof'])} |")
+    (out / "spinodal_map.md").write_text("\n".join(lines) + "\n")
+
+
+def draw(cells, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for c in cells:
+        if c.get("margin") is not None:
+            ax.scatter(c["kt_r"], c["nc"], s=40 + 4000 * max(c["margin"][0], 0), c="tab:red", alpha=0.6)
+            ax.annotate(f"{100 * c['margin'][0]:.1f} %\n{c['p_s_bar'][0]:.0f} bar", (c["kt_r"], c["nc"]),
+                        textcoords="offset points", xytext=(8, -4), fontsize=7)
+        else:
+            ax.scatter(c["kt_r"], c["nc"], marker="x", c="k")
+            ax.annotate(f"none to {c['lowest_scanned']:.2f}" if c["first_cavitated"] is None else "no fit",
+                        (c["kt_r"], c["nc"]), textcoords="offset points", xytext=(8, -4), fontsize=7)
+    ax.set(xscale="log", yscale="log", xlabel="kt_r", ylabel="Nc", yticks=list(NEIGHBORS),
+           title="(n_root - n_s)/n_root and P_s of the cavitation spinodal")
+    ax.set_yticklabels([str(n) for n in NEIGHBORS])
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = script_parser(__doc__, out_required=True, quick="W100t at Nc 64, two densities, 300 particles, 400 steps")
+    parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    parser.add_argument("--neighbors", nargs="+", type=int, default=list(NEIGHBORS))
+    parser.add_argument("--particles", type=int, default=1000)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--dt-fraction", type=float, default=0.3)
+    parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--table-only", action="store_true", help="rewrite the cells, the table and the figure from the jsonl")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.scenes, args.neighbors, args.particles, args.steps = ["W100t"], [64], 300, 400
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = args.out / "spinodal_map.jsonl"
+    rows = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    command = "python benchmarks/spinodal_map.py " + arguments_text(argv)
+    if not args.table_only:
+        for nc in args.neighbors:
+            for name in args.scenes:
+                key = (name, nc, args.particles)
+                if any(r.get("kind") == "done" and (r["scene"], r["nc"], r["particles"]) == key for r in rows):
+                    continue
+                scan_cell(name, nc, args, rows, log, command)
+                done = dict(kind="done", scene=name, nc=nc, particles=args.particles, command=command)
+                rows.append(done)
+                with log.open("a") as handle:
+                    handle.write(json.dumps(done) + "\n")
+    # the cells are derived from the runs each time, so a change of the analysis needs no rerun
+    cells = [summarize([r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == key])
+             for key in dict.fromkeys((r["scene"], r["nc"], r["particles"]) for r in rows if r.get("kind") == "done")]
+    (args.out / "spinodal_cells.json").write_text(json.dumps(dict(command=command, machine=describe_machine(), cells=cells), indent=1) + "\n")
+    write_md(cells, args.out, command)
+    draw(cells, args.out / "spinodal_map.png")
+    print("SPINODAL_MAP rows for openmm_kernelbd/model.py:")
+    for c in sorted(cells, key=lambda c: (c["kt_r"], c["nc"])):
+        print(f"    {map_row(c)},")
+
+
+def map_row(cell) -> str:
+    """The cell as a row of model.SPINODAL_MAP: (kt_r, Nc, margin, P_s/(n_ref kT), lower_bound), 4 digits.
+
+    A cell whose P(n) still fell at the lowest density scanned gives the distance from its root to
+    that density, a lower bound, and the lowest pressure reached.
+    """
+    if cell["root_over_nref"] is None:  # P(n) stays above 1 atm: no homogeneous 1 atm state at all
+        margin, tension, bound = 0.0, cell["p_min_nref_kt"], False
+    elif cell.get("margin") is not None:
+        margin, tension, bound = cell["margin"][0], cell["p_s_nref_kt"][0], False
+    else:  # no fit: the lowest pressure's density, a lower bound where P(n) still fell there
+        n_min = cell["n_at_p_min"]
+        margin, tension, bound = (cell["root_over_nref"] - n_min) / cell["root_over_nref"], cell["p_min_nref_kt"], cell["first_cavitated"] is None
+    return f"({cell['kt_r']:.4g}, {cell['nc']}, {margin:.4g}, {tension:.4g}, {bound})"
+
+if __name__ == "__main__":
+    main()
