@@ -6,7 +6,7 @@ uniform random start march down in density from the EoS density n_eos, in steps 
 bisections between the last density on the rising branch and the first past it narrow that
 edge. The spinodal n_s (dP/dn = 0) is the vertex of a weighted quadratic fit to the lowest
 pressure of the scan and ``FIT_SIDE`` runs on each side of it, with errors (half the central 68 %
-interval) from Gaussian resampling of those pressures. The cross-check is S at the box's smallest k: on the homogeneous branch it
+interval) from Gaussian resampling of those pressures, times sqrt(chi2/dof) where that exceeds 1. The cross-check is S at the box's smallest k: on the homogeneous branch it
 is about kT dn/dP and rises smoothly as the slope falls; in a box that holds a cavity it
 jumps (scan.md: 20-2000x). The 1 atm root is the linear interpolation between the two
 densities of the rising branch that bracket it.
@@ -17,7 +17,7 @@ half. Pressures are also given in units of n_ref kT, where every Helfand fluid w
 kt_r and Nc is the same model (docs/theory.md section 1).
 
 Rows go to spinodal_map.jsonl as they finish (one per run, then a 'done' row per cell; a rerun
-skips what is there). The cells (spinodal_cells.json), spinodal_map.md and spinodal_map.png are
+skips what is there). The cells (spinodal_cells.json), spinodal_table.md and spinodal_map.png are
 derived from the runs at the end (``--table-only``: from the jsonl alone).
 
     python benchmarks/spinodal_map.py --out docs/pressure_curvature
@@ -29,13 +29,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
+import warnings
 
 import numpy as np
 import openmm.unit as unit
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, analysis, scenes, units
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, SpinodalWarning, analysis, scenes, units
 from openmm_kernelbd.pressure import pressure_by_volume_scaling
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scripting import arguments_text, script_parser
@@ -51,10 +51,12 @@ SCENES = {
     "W1t": lambda: scenes.scene("W1t"),
 }
 NEIGHBORS = (32, 64, 128)
+#: The particle number of the map's cells (runs at other N, ``--particles``, check the box size).
+MAP_PARTICLES = 1000
 SAMPLE, FRAME, MAX_INDEX = 10, 100, 2
 #: Runs on each side of the lowest pressure that the local quadratic goes through.
 FIT_SIDE = 2
-#: Lowest density scanned [n_ref]: a cell whose branch reaches it has no spinodal in range.
+#: Lowest density scanned [n_ref] (``--floor``): a cell whose P(n) still falls there has no spinodal in range.
 FLOOR = 0.80
 BISECTIONS = 2
 ATM_BAR = 1.01325
@@ -74,8 +76,10 @@ def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
     n_ref = model.fluid.reference_number_density
     box = (n_particles / (ratio * n_ref)) ** (1 / 3)
     cpu = time.process_time()
-    simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, seed=seed, positions="random",
-                                         platform_properties={"Threads": "1"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SpinodalWarning)  # this map is where that warning comes from
+        simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, seed=seed, positions="random",
+                                             platform_properties={"Threads": "1"})
     pressures, frames = [], []
     for step in range(SAMPLE, steps + 1, SAMPLE):
         simulation.step(SAMPLE)
@@ -132,8 +136,28 @@ def fit_spinodal(points, draws=4000, seed=0):
         low, mid, high = np.percentile(x, [15.87, 50, 84.13])
         return [float(mid), float(0.5 * (high - low))]
 
-    return dict(n_s=spread(vertex), p_s=spread(p_min),
-                curvature_positive=float(ok.mean()), chi2=chi2, dof=len(y) - 3)
+    n_s, p_s = spread(vertex), spread(p_min)
+    if len(y) > 3 and chi2 > len(y) - 3:
+        # the window's points scatter beyond their errors about the quadratic (a cavitated point
+        # below the minimum, the steep branch above it): widen the errors by the Birge ratio
+        birge = math.sqrt(chi2 / (len(y) - 3))
+        n_s[1], p_s[1] = n_s[1] * birge, p_s[1] * birge
+    return dict(n_s=n_s, p_s=p_s, curvature_positive=float(ok.mean()), chi2=chi2, dof=len(y) - 3)
+
+
+#: The cross-check's cavity signal: S(k_min) rising by more than this factor from one run to the next
+#: lower density. A coarse one: above the jump neighbours differ by up to 3.0x (S ~ kT dn/dP grows
+#: as the slope flattens), the jumps are 3.1-19x, and at Nc = 32 S rises smoothly throughout.
+S_JUMP = 3.0
+
+
+def s_jump(runs):
+    """The first pair of neighbouring densities (higher, lower; runs densest first) across which
+    S(k_min) rises more than ``S_JUMP`` times, or None when it rises smoothly throughout."""
+    for hi, lo in zip(runs, runs[1:]):
+        if lo["s_kmin"] > S_JUMP * hi["s_kmin"]:
+            return [hi["n_over_nref"], lo["n_over_nref"]]
+    return None
 
 
 def summarize(runs):
@@ -156,7 +180,7 @@ def summarize(runs):
                 last_homogeneous=homogeneous[-1]["n_over_nref"] if homogeneous else None,
                 first_cavitated=cavitated[0]["n_over_nref"] if cavitated else None,
                 p_min_bar=min(r["pressure_bar"][0] for r in runs), p_min_nref_kt=min(r["pressure_nref_kt"][0] for r in runs),
-                n_at_p_min=runs[lowest]["n_over_nref"],
+                n_at_p_min=runs[lowest]["n_over_nref"], s_jump=s_jump(runs),
                 s_kmin_first=first["s_kmin"], s_kmin_last_homogeneous=homogeneous[-1]["s_kmin"] if homogeneous else None,
                 s_kmin_first_cavitated=cavitated[0]["s_kmin"] if cavitated else None,
                 s_kmin_lowest=runs[-1]["s_kmin"],
@@ -213,7 +237,7 @@ def scan_cell(scene_name, nc, args, rows, log, command):
             jump = min(max(0.8 * (row["pressure_bar"][0] - ATM_BAR) / slope, step), 4 * step) if slope > 0 else step
         previous = row
         ratio -= jump
-        if ratio < FLOOR - 1e-9 or (args.quick and ratio < start - step - 1e-9):
+        if ratio < args.floor - 1e-9 or (args.quick and ratio < start - step - 1e-9):
             return [r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == (scene_name, nc, args.particles)]
     for _ in range(0 if args.quick else BISECTIONS):
         middle = run_at(0.5 * (low + high))
@@ -229,29 +253,54 @@ def _pm(pair, digits):
 
 
 def write_md(cells, out, command):
-    lines = ["# The cavitation spinodal on the kt_r-Nc plane: the measured table (issue 23)", "",
+    lines = ["# The cavitation spinodal on the kt_r-Nc plane: the measured cells (issue 23)", "",
              f"Command: `{command}`  ", f"Machine: {describe_machine()}; CPU platform, numba, 1 thread; shared with other work "
              "(load averages and CPU seconds per run in spinodal_map.jsonl).", "",
              "n in units of n_ref. 'edge': the lowest pressure's density / the next lower density scanned (past the minimum "
-             "of P(n)); 'none': P still fell at the lowest density. n_s, P_s: the vertex of the local quadratic (one standard "
+             "of P(n)); 'none': P still fell at the lowest density. 'S jump': the neighbouring densities across which S(k_min) "
+             f"first rises more than {S_JUMP:g}x (a cavity), 'smooth' where it never does. n_s, P_s: the vertex of the local quadratic (one standard "
              "error). margin = (n_root - n_s)/n_root; gap = 1 atm - P_s; S_root: S(k_min) at the root; "
              "sigma_Nc = sqrt(S_root/Nc), the relative density fluctuation of a kernel volume.", "",
-             "| scene | kt_r | Nc | box/rc | runs | root (1 atm) | edge | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
+             "| scene | kt_r | Nc | N | box/rc | runs | root (1 atm) | edge | S jump | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
              "S_root | margin/sigma_Nc | chi2/dof |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in sorted(cells, key=lambda c: (c["nc"], c["kt_r"])):
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(cells, key=lambda c: (c["particles"] != MAP_PARTICLES, c["nc"], c["kt_r"], c["particles"])):
         edge = f"{c['n_at_p_min']:.4f} / {c['first_cavitated']:.4f}" if c["first_cavitated"] is not None \
             else f"none to {c['lowest_scanned']:.3f} (P {c['p_min_bar']:.0f} bar)"
         fit = c.get("fit")
         gap = "-" if c.get("p_s_bar") is None else f"{ATM_BAR - c['p_s_bar'][0]:.0f}"
         sigma = None if c["s_kmin_root"] is None else math.sqrt(c["s_kmin_root"] / c["nc"])
         ratio = "-" if sigma is None or c.get("margin") is None else f"{c['margin'][0] / sigma:.1f}"
-        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['box_over_rc']:.2f} | {c['runs']} | "
-                     f"{'none' if c['root_over_nref'] is None else format(c['root_over_nref'], '.4f')} | {edge} | {_pm(c.get('n_s'), 4)} | "
+        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['box_over_rc']:.2f} | {c['runs']} | "
+                     f"{'none' if c['root_over_nref'] is None else format(c['root_over_nref'], '.4f')} | {edge} | "
+                     f"{'smooth' if c['s_jump'] is None else '{:.4f} / {:.4f}'.format(*c['s_jump'])} | {_pm(c.get('n_s'), 4)} | "
                      f"{_pm(c.get('p_s_bar'), 0)} | {_pm(c.get('p_s_nref_kt'), 2)} | {_pm(c.get('margin'), 4)} | {gap} | "
                      f"{'-' if c['s_kmin_root'] is None else format(c['s_kmin_root'], '.3g')} | {ratio} | "
                      f"{'-' if fit is None else format(fit['chi2'], '.1f') + '/' + str(fit['dof'])} |")
-    (out / "spinodal_map.md").write_text("\n".join(lines) + "\n")
+    lines += ["", "## Scaling and the parabola", "",
+              "For the cells with a fit. P_s sqrt(kt_r) and margin/sqrt(kt_r): the tension in n_ref kT and the margin scaled by "
+              "sqrt(kt_r). N* = S_root/margin^2: the particle number whose thermal density fluctuation, sqrt(S_root/N*), equals "
+              "the margin. The parabola P = P_s + A (n - n_s)^2 through the root (A = gap/(n_root - n_s)^2) predicts the "
+              "curvature term of the NVT route's three pressures at n_root (1 -+ delta), middle minus chord = -gap delta^2/margin^2 "
+              "(delta = 1 %), and S(k -> 0) at the root, kT dn/dP = (n_root - n_s)/(2 gap) in n_ref kT units.", "",
+              "| scene | kt_r | Nc | N | P_s sqrt(kt_r) [n_ref kT] | margin/sqrt(kt_r) | N* | curvature term, delta 1 % [bar] | "
+              "S(0) parabola | S_root measured |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(cells, key=lambda c: (c["particles"] != MAP_PARTICLES, c["nc"], c["kt_r"], c["particles"])):
+        if c.get("margin") is None or c["s_kmin_root"] is None:
+            continue
+        root_k = math.sqrt(c["kt_r"])
+        m, gap_bar = c["margin"][0], ATM_BAR - c["p_s_bar"][0]
+        gap = gap_bar * c["p_s_nref_kt"][0] / c["p_s_bar"][0]  # n_ref kT
+        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['p_s_nref_kt'][0] * root_k:.3f} | "
+                     f"{m / root_k:.3f} | {c['s_kmin_root'] / m ** 2:.1f} | {-gap_bar * 1e-4 / m ** 2:.1f} | "
+                     f"{m * c['root_over_nref'] / (2 * gap):.3g} | {c['s_kmin_root']:.3g} |")
+    (out / "spinodal_table.md").write_text("\n".join(lines) + "\n")
+
+
+def _margin_for_map(cell):
+    """The margin that model.SPINODAL_MAP holds for a cell, as a number (see ``map_row``)."""
+    return float(map_row(cell).strip("()").split(", ")[2])
 
 
 def draw(cells, path):
@@ -259,19 +308,29 @@ def draw(cells, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    from openmm_kernelbd.model import SPINODAL_MARGIN
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    kts = sorted({c["kt_r"] for c in cells})
+    ncs = sorted({c["nc"] for c in cells})
+    grid = {(c["kt_r"], c["nc"]): _margin_for_map(c) for c in cells}
+    if len(kts) > 1 and len(ncs) > 1 and len(grid) == len(kts) * len(ncs):
+        z = np.array([[grid[(k, n)] for k in kts] for n in ncs])
+        ax.contourf(kts, ncs, z, levels=[0, SPINODAL_MARGIN], colors=["tab:red"], alpha=0.15)
+        ax.contour(kts, ncs, z, levels=[SPINODAL_MARGIN], colors=["tab:red"])
+        ax.text(kts[0], ncs[-1] * 1.12, f"shaded: margin < {100 * SPINODAL_MARGIN:g} % (SpinodalWarning)", fontsize=8, color="tab:red")
     for c in cells:
         if c.get("margin") is not None:
-            ax.scatter(c["kt_r"], c["nc"], s=40 + 4000 * max(c["margin"][0], 0), c="tab:red", alpha=0.6)
-            ax.annotate(f"{100 * c['margin'][0]:.1f} %\n{c['p_s_bar'][0]:.0f} bar", (c["kt_r"], c["nc"]),
-                        textcoords="offset points", xytext=(8, -4), fontsize=7)
+            ax.scatter(c["kt_r"], c["nc"], s=30, c="tab:red")
+            label = f"{100 * c['margin'][0]:.1f}±{100 * c['margin'][1]:.1f} %\n{c['p_s_bar'][0]:.0f} bar"
         else:
             ax.scatter(c["kt_r"], c["nc"], marker="x", c="k")
-            ax.annotate(f"none to {c['lowest_scanned']:.2f}" if c["first_cavitated"] is None else "no fit",
-                        (c["kt_r"], c["nc"]), textcoords="offset points", xytext=(8, -4), fontsize=7)
-    ax.set(xscale="log", yscale="log", xlabel="kt_r", ylabel="Nc", yticks=list(NEIGHBORS),
-           title="(n_root - n_s)/n_root and P_s of the cavitation spinodal")
-    ax.set_yticklabels([str(n) for n in NEIGHBORS])
+            label = "no 1 atm root" if c["root_over_nref"] is None else f"> {100 * _margin_for_map(c):.0f} %\n(none to {c['lowest_scanned']:.2f})"
+        ax.annotate(label, (c["kt_r"], c["nc"]), textcoords="offset points", xytext=(6, -10), fontsize=7)
+    ax.set(xscale="log", yscale="log", xlabel="kt_r (reduced compressibility)", ylabel="Nc", ylim=(25, 170), xlim=(4e-4, 0.2),
+           title="cavitation spinodal: (n_root - n_s)/n_root and P_s (NVT, Cw = 1)")
+    ax.set_yticks(list(NEIGHBORS), [str(n) for n in NEIGHBORS])
+    ax.minorticks_off()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -281,10 +340,11 @@ def main(argv=None):
     parser = script_parser(__doc__, out_required=True, quick="W100t at Nc 64, two densities, 300 particles, 400 steps")
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     parser.add_argument("--neighbors", nargs="+", type=int, default=list(NEIGHBORS))
-    parser.add_argument("--particles", type=int, default=1000)
+    parser.add_argument("--particles", type=int, default=MAP_PARTICLES)
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--dt-fraction", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--floor", type=float, default=FLOOR, help="lowest n/n_ref a cell's march reaches")
     parser.add_argument("--table-only", action="store_true", help="rewrite the cells, the table and the figure from the jsonl")
     args = parser.parse_args(argv)
     if args.quick:
@@ -309,9 +369,10 @@ def main(argv=None):
              for key in dict.fromkeys((r["scene"], r["nc"], r["particles"]) for r in rows if r.get("kind") == "done")]
     (args.out / "spinodal_cells.json").write_text(json.dumps(dict(command=command, machine=describe_machine(), cells=cells), indent=1) + "\n")
     write_md(cells, args.out, command)
-    draw(cells, args.out / "spinodal_map.png")
+    # the map is the N = MAP_PARTICLES cells; other N are the box-size check beside it
+    draw([c for c in cells if c["particles"] == MAP_PARTICLES], args.out / "spinodal_map.png")
     print("SPINODAL_MAP rows for openmm_kernelbd/model.py:")
-    for c in sorted(cells, key=lambda c: (c["kt_r"], c["nc"])):
+    for c in sorted((c for c in cells if c["particles"] == MAP_PARTICLES), key=lambda c: (c["kt_r"], c["nc"])):
         print(f"    {map_row(c)},")
 
 

@@ -11,7 +11,7 @@ from .eos import EquationOfState, Helfand, SanchezLacombe
 from .fluid import Fluid
 from .forces.slip_springs import SlipSpringReporter, SlipSprings, slip_spring_pairs
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
-from .model import BrownianDynamics, KernelBDModel, initial_positions
+from .model import BrownianDynamics, KernelBDModel, SpinodalWarning, initial_positions
 from .reduced import ReducedUnits
 from .running.runner import run
 from .running.stress import StressReporter
@@ -31,6 +31,7 @@ __all__ = [
     "SimulationBlowUp",
     "SlipSpringReporter",
     "SlipSprings",
+    "SpinodalWarning",
     "StabilityGuard",
     "StressReporter",
     "TimestepWarning",

@@ -38,7 +38,8 @@ from pathlib import Path
 import openmm.unit as u
 
 from ..analysis import Estimate
-from ..model import BrownianDynamics, KernelBDModel
+from ..eos import Helfand
+from ..model import SPINODAL_MARGIN, BrownianDynamics, KernelBDModel, spinodal_margin
 from ..stability.estimate import critical_timestep
 
 #: The columns of a chart file.
@@ -230,4 +231,20 @@ def advise(fluid, friction, request: Request = Request(), chart: list[dict] | No
     model = KernelBDModel(fluid, n_neighbors=row["nc"])
     estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction))
     return Advice(row["nc"], row["integrator"], row["dt_fraction"], row["dt_fraction"] * estimate, needs_cw, needs_c_zeta, row,
-                  tuple(chart_position(kt_r, rows)))
+                  tuple(chart_position(kt_r, rows)) + tuple(spinodal_note(fluid, row["nc"])))
+
+
+def spinodal_note(fluid, n_neighbors: float) -> list[str]:
+    """What a user should know when the fluid's 1 atm state lies near the kernel fluid's cavitation
+    spinodal (``model.SpinodalWarning``, docs/pressure_curvature/spinodal_map.md); no line elsewhere."""
+    if not isinstance(fluid.eos, Helfand):  # the map holds Helfand fluids only
+        return []
+    margin, _, _ = spinodal_margin(fluid.reduced_compressibility, n_neighbors)
+    if margin >= SPINODAL_MARGIN:
+        return []
+    return [f"caution: at kt_r = {fluid.reduced_compressibility:.3g}, Nc = {n_neighbors:g} the NVT pressure has its minimum (a "
+            f"cavitation spinodal) about {100 * margin:.1f} % in density below the 1 atm state "
+            "(docs/pressure_curvature/spinodal_map.md). The 1 atm state itself is stable: run NPT at the target pressure, "
+            "not NVT below it, and no target pressure below the tensile limit. kappa varies fast with density there, so "
+            "measure it at the density you run (the NVT slope's window is +-1 %); a shorter kernel (smaller Nc) or a softer "
+            "EoS (larger kt_r) moves the spinodal away"]
