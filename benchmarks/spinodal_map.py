@@ -5,11 +5,12 @@ uniform random start march down in density from the EoS density n_eos, in steps 
 ``coarse_step(kt_r)``, until P rises as n falls (dP/dn < 0: past the minimum of P(n)). Two
 bisections between the last density on the rising branch and the first past it narrow that
 edge. The spinodal n_s (dP/dn = 0) is the vertex of a weighted quadratic fit to the lowest
-pressure of the scan and ``FIT_SIDE`` runs on each side of it, with errors (half the central 68 %
-interval) from Gaussian resampling of those pressures, times sqrt(chi2/dof) where that exceeds 1. The cross-check is S at the box's smallest k: on the homogeneous branch it
-is about kT dn/dP and rises smoothly as the slope falls; in a box that holds a cavity it
-jumps (scan.md: 20-2000x). The 1 atm root is the linear interpolation between the two
-densities of the rising branch that bracket it.
+pressure of the scan and ``FIT_SIDE`` runs on each side of it, with errors (half the central
+68 % interval) from Gaussian resampling of those pressures, times sqrt(chi2/dof) where that
+exceeds 1. The cross-check is S at the box's smallest k: on the homogeneous branch it is
+about kT dn/dP and rises smoothly as the slope falls; in a box that holds a cavity it jumps
+(``S_JUMP``). The 1 atm root is the linear interpolation between the two densities of the
+rising branch that bracket it.
 
 Each run: N particles, dt = --dt-fraction of the estimated critical step, Euler, numba, one
 thread; P every 10 steps after the equilibration cut (block error), S(k) over the second
@@ -21,7 +22,7 @@ skips what is there). The cells (spinodal_cells.json), spinodal_table.md and spi
 derived from the runs at the end (``--table-only``: from the jsonl alone).
 
     python benchmarks/spinodal_map.py --out docs/pressure_curvature
-    python benchmarks/spinodal_map.py --quick --out /tmp/map
+    python benchmarks/spinodal_map.py --quick --out map-quick
 """
 
 from __future__ import annotations
@@ -254,12 +255,12 @@ def _pm(pair, digits):
 
 def write_md(cells, out, command):
     lines = ["# The cavitation spinodal on the kt_r-Nc plane: the measured cells (issue 23)", "",
-             f"Command: `{command}`  ", f"Machine: {describe_machine()}; CPU platform, numba, 1 thread; shared with other work "
+             f"Written by: `{command}`; each run's own command is in its row of spinodal_map.jsonl  ", f"Machine: {describe_machine()}; CPU platform, numba, 1 thread; shared with other work "
              "(load averages and CPU seconds per run in spinodal_map.jsonl).", "",
              "n in units of n_ref. 'edge': the lowest pressure's density / the next lower density scanned (past the minimum "
              "of P(n)); 'none': P still fell at the lowest density. 'S jump': the neighbouring densities across which S(k_min) "
-             f"first rises more than {S_JUMP:g}x (a cavity), 'smooth' where it never does. n_s, P_s: the vertex of the local quadratic (one standard "
-             "error). margin = (n_root - n_s)/n_root; gap = 1 atm - P_s; S_root: S(k_min) at the root; "
+             f"first rises more than {S_JUMP:g}x (a cavity), 'smooth' where it never does. n_s, P_s: the vertex of the local "
+             "quadratic (one standard error). margin = (n_root - n_s)/n_root; gap = 1 atm - P_s; S_root: S(k_min) at the root; "
              "sigma_Nc = sqrt(S_root/Nc), the relative density fluctuation of a kernel volume.", "",
              "| scene | kt_r | Nc | N | box/rc | runs | root (1 atm) | edge | S jump | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
              "S_root | margin/sigma_Nc | chi2/dof |",
@@ -308,16 +309,17 @@ def draw(cells, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from openmm_kernelbd.model import SPINODAL_MARGIN
+    from openmm_kernelbd.model import SPINODAL_MARGIN, spinodal_margin
 
-    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    fig, ax = plt.subplots(figsize=(7.4, 4.4))
     kts = sorted({c["kt_r"] for c in cells})
     ncs = sorted({c["nc"] for c in cells})
-    grid = {(c["kt_r"], c["nc"]): _margin_for_map(c) for c in cells}
-    if len(kts) > 1 and len(ncs) > 1 and len(grid) == len(kts) * len(ncs):
-        z = np.array([[grid[(k, n)] for k in kts] for n in ncs])
-        ax.contourf(kts, ncs, z, levels=[0, SPINODAL_MARGIN], colors=["tab:red"], alpha=0.15)
-        ax.contour(kts, ncs, z, levels=[SPINODAL_MARGIN], colors=["tab:red"])
+    if len(kts) > 1 and len(ncs) > 1:
+        # the region where the builder warns: model.spinodal_margin (bilinear in log kt_r, log Nc) on a fine grid
+        k, n = np.meshgrid(np.geomspace(kts[0], kts[-1], 200), np.geomspace(ncs[0], ncs[-1], 100))
+        z = np.vectorize(lambda a, b: spinodal_margin(a, b)[0])(k, n)
+        ax.contourf(k, n, z, levels=[0, SPINODAL_MARGIN], colors=["tab:red"], alpha=0.15)
+        ax.contour(k, n, z, levels=[SPINODAL_MARGIN], colors=["tab:red"])
         ax.text(kts[0], ncs[-1] * 1.12, f"shaded: margin < {100 * SPINODAL_MARGIN:g} % (SpinodalWarning)", fontsize=8, color="tab:red")
     for c in cells:
         if c.get("margin") is not None:
@@ -326,7 +328,7 @@ def draw(cells, path):
         else:
             ax.scatter(c["kt_r"], c["nc"], marker="x", c="k")
             label = "no 1 atm root" if c["root_over_nref"] is None else f"> {100 * _margin_for_map(c):.0f} %\n(none to {c['lowest_scanned']:.2f})"
-        ax.annotate(label, (c["kt_r"], c["nc"]), textcoords="offset points", xytext=(6, -10), fontsize=7)
+        ax.annotate(label, (c["kt_r"], c["nc"]), textcoords="offset points", xytext=(5, -12), fontsize=6.5)
     ax.set(xscale="log", yscale="log", xlabel="kt_r (reduced compressibility)", ylabel="Nc", ylim=(25, 170), xlim=(4e-4, 0.2),
            title="cavitation spinodal: (n_root - n_s)/n_root and P_s (NVT, Cw = 1)")
     ax.set_yticks(list(NEIGHBORS), [str(n) for n in NEIGHBORS])

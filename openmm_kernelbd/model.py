@@ -518,15 +518,17 @@ def warn_near_spinodal(model) -> None:
     if not isinstance(model.fluid.eos, Helfand):  # the map holds Helfand fluids only
         return
     kt_r = model.fluid.reduced_compressibility
-    margin, tension, _ = spinodal_margin(kt_r, model.n_neighbors)
+    margin, tension, lower_bound = spinodal_margin(kt_r, model.n_neighbors)
     if margin < SPINODAL_MARGIN:
         bar = units.as_pressure(tension * model.fluid.reference_number_density * model.fluid.kT).value_in_unit(u.bar)
+        distance = f"{'at least' if lower_bound else 'about'} {100 * margin:.1f} %"
         warnings.warn(
-            f"kt_r = {kt_r:.3g} with Nc = {model.n_neighbors:.3g}: the kernel fluid's cavitation spinodal lies about "
-            f"{100 * margin:.1f} % in density below its 1 atm state (tensile limit about {bar:.0f} bar; the measured map, "
+            f"kt_r = {kt_r:.3g} with Nc = {model.n_neighbors:.3g}: the kernel fluid's cavitation spinodal lies "
+            f"{distance} in density below its 1 atm state (tensile limit about {bar:.0f} bar; the measured map, "
             f"docs/pressure_curvature/spinodal_map.md). NVT runs that far below the root, and target pressures below that "
-            "limit, hold a cavity instead of a homogeneous fluid, and kappa from the NVT pressure slope is biased there; "
-            "a larger kt_r (softer EoS) or a smaller Nc moves the spinodal away", SpinodalWarning, stacklevel=3)
+            "limit, hold a cavity instead of a homogeneous fluid, and kappa changes fast with density near the root; "
+            "a softer EoS (larger kt_r) moves the spinodal away, a longer kernel raises the tensile limit but not the margin",
+            SpinodalWarning, stacklevel=3)
 
 
 def _starting_positions(positions, n_particles: int, edges: np.ndarray, seed: int, wall_half_thickness=None) -> np.ndarray:

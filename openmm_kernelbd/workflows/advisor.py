@@ -246,5 +246,5 @@ def spinodal_note(fluid, n_neighbors: float) -> list[str]:
             f"cavitation spinodal) about {100 * margin:.1f} % in density below the 1 atm state "
             "(docs/pressure_curvature/spinodal_map.md). The 1 atm state itself is stable: run NPT at the target pressure, "
             "not NVT below it, and no target pressure below the tensile limit. kappa varies fast with density there, so "
-            "measure it at the density you run (the NVT slope's window is +-1 %); a shorter kernel (smaller Nc) or a softer "
-            "EoS (larger kt_r) moves the spinodal away"]
+            "measure it at the density you run (the NVT slope's window is +-1 %). A softer EoS (larger kt_r) moves the "
+            "spinodal away; a longer kernel stands more tension but not more stretch"]
