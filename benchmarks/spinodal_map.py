@@ -54,6 +54,7 @@ SCENES = {
 NEIGHBORS = (32, 64, 128)
 #: The particle number of the map's cells (runs at other N, ``--particles``, check the box size).
 MAP_PARTICLES = 1000
+MAP_SEED = 5
 SAMPLE, FRAME, MAX_INDEX = 10, 100, 2
 #: Runs on each side of the lowest pressure that the local quadratic goes through.
 FIT_SIDE = 2
@@ -176,7 +177,7 @@ def summarize(runs):
             f = (atm - lo["pressure_nref_kt"][0]) / (hi["pressure_nref_kt"][0] - lo["pressure_nref_kt"][0])
             root = lo["n_over_nref"] + f * (hi["n_over_nref"] - lo["n_over_nref"])
             s_root = lo["s_kmin"] + f * (hi["s_kmin"] - lo["s_kmin"])
-    cell = dict(kind="cell", scene=first["scene"], kt_r=first["kt_r"], nc=first["nc"], particles=first["particles"],
+    cell = dict(kind="cell", scene=first["scene"], kt_r=first["kt_r"], nc=first["nc"], particles=first["particles"], seed=first["seed"],
                 runs=len(runs), root_over_nref=root, s_kmin_root=s_root, n_eos_over_nref=first["n_eos_over_nref"],
                 last_homogeneous=homogeneous[-1]["n_over_nref"] if homogeneous else None,
                 first_cavitated=cavitated[0]["n_over_nref"] if cavitated else None,
@@ -202,12 +203,28 @@ def summarize(runs):
     return cell
 
 
+def cell_key(row):
+    """The cell a run or 'done' row belongs to: (scene, Nc, N, seed); rows written before the seed was
+    part of the key were all seed 5 (the default)."""
+    return row["scene"], row["nc"], row["particles"], row.get("seed", MAP_SEED)
+
+
+def in_map(cell) -> bool:
+    """Whether a cell is one of the map's (N = MAP_PARTICLES, seed MAP_SEED), not a box or seed check."""
+    return (cell["particles"], cell["seed"]) == (MAP_PARTICLES, MAP_SEED)
+
+
+def _order(cell):
+    return not in_map(cell), cell["nc"], cell["kt_r"], cell["particles"], cell["seed"]
+
+
 def scan_cell(scene_name, nc, args, rows, log, command):
     """March down from n_eos, bisect the edge, and return this cell's runs."""
+    key = (scene_name, nc, args.particles, args.seed)
     def run_at(ratio):
         ratio = round(ratio, 5)
         for r in rows:
-            if r.get("kind") == "run" and (r["scene"], r["nc"], r["n_over_nref"], r["particles"]) == (scene_name, nc, ratio, args.particles):
+            if r.get("kind") == "run" and cell_key(r) == key and r["n_over_nref"] == ratio:
                 return r
         row = one_run(scene_name, nc, ratio, args.particles, args.steps, args.dt_fraction, args.seed)
         row["command"] = command
@@ -239,14 +256,14 @@ def scan_cell(scene_name, nc, args, rows, log, command):
         previous = row
         ratio -= jump
         if ratio < args.floor - 1e-9 or (args.quick and ratio < start - step - 1e-9):
-            return [r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == (scene_name, nc, args.particles)]
+            return [r for r in rows if r.get("kind") == "run" and cell_key(r) == key]
     for _ in range(0 if args.quick else BISECTIONS):
         middle = run_at(0.5 * (low + high))
         if past_edge(middle, run_at(high)):
             low = middle["n_over_nref"]
         else:
             high = middle["n_over_nref"]
-    return [r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == (scene_name, nc, args.particles)]
+    return [r for r in rows if r.get("kind") == "run" and cell_key(r) == key]
 
 
 def _pm(pair, digits):
@@ -262,17 +279,17 @@ def write_md(cells, out, command):
              f"first rises more than {S_JUMP:g}x (a cavity), 'smooth' where it never does. n_s, P_s: the vertex of the local "
              "quadratic (one standard error). margin = (n_root - n_s)/n_root; gap = 1 atm - P_s; S_root: S(k_min) at the root; "
              "sigma_Nc = sqrt(S_root/Nc), the relative density fluctuation of a kernel volume.", "",
-             "| scene | kt_r | Nc | N | box/rc | runs | root (1 atm) | edge | S jump | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
+             "| scene | kt_r | Nc | N | seed | box/rc | runs | root (1 atm) | edge | S jump | n_s | P_s [bar] | P_s [n_ref kT] | margin | gap [bar] | "
              "S_root | margin/sigma_Nc | chi2/dof |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in sorted(cells, key=lambda c: (c["particles"] != MAP_PARTICLES, c["nc"], c["kt_r"], c["particles"])):
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(cells, key=_order):
         edge = f"{c['n_at_p_min']:.4f} / {c['first_cavitated']:.4f}" if c["first_cavitated"] is not None \
             else f"none to {c['lowest_scanned']:.3f} (P {c['p_min_bar']:.0f} bar)"
         fit = c.get("fit")
         gap = "-" if c.get("p_s_bar") is None else f"{ATM_BAR - c['p_s_bar'][0]:.0f}"
         sigma = None if c["s_kmin_root"] is None else math.sqrt(c["s_kmin_root"] / c["nc"])
         ratio = "-" if sigma is None or c.get("margin") is None else f"{c['margin'][0] / sigma:.1f}"
-        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['box_over_rc']:.2f} | {c['runs']} | "
+        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['seed']} | {c['box_over_rc']:.2f} | {c['runs']} | "
                      f"{'none' if c['root_over_nref'] is None else format(c['root_over_nref'], '.4f')} | {edge} | "
                      f"{'smooth' if c['s_jump'] is None else '{:.4f} / {:.4f}'.format(*c['s_jump'])} | {_pm(c.get('n_s'), 4)} | "
                      f"{_pm(c.get('p_s_bar'), 0)} | {_pm(c.get('p_s_nref_kt'), 2)} | {_pm(c.get('margin'), 4)} | {gap} | "
@@ -284,16 +301,16 @@ def write_md(cells, out, command):
               "the margin. The parabola P = P_s + A (n - n_s)^2 through the root (A = gap/(n_root - n_s)^2) predicts the "
               "curvature term of the NVT route's three pressures at n_root (1 -+ delta), middle minus chord = -gap delta^2/margin^2 "
               "(delta = 1 %), and S(k -> 0) at the root, kT dn/dP = (n_root - n_s)/(2 gap) in n_ref kT units.", "",
-              "| scene | kt_r | Nc | N | P_s sqrt(kt_r) [n_ref kT] | margin/sqrt(kt_r) | N* | curvature term, delta 1 % [bar] | "
+              "| scene | kt_r | Nc | N | seed | P_s sqrt(kt_r) [n_ref kT] | margin/sqrt(kt_r) | N* | curvature term, delta 1 % [bar] | "
               "S(0) parabola | S_root measured |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-    for c in sorted(cells, key=lambda c: (c["particles"] != MAP_PARTICLES, c["nc"], c["kt_r"], c["particles"])):
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(cells, key=_order):
         if c.get("margin") is None or c["s_kmin_root"] is None:
             continue
         root_k = math.sqrt(c["kt_r"])
         m, gap_bar = c["margin"][0], ATM_BAR - c["p_s_bar"][0]
         gap = gap_bar * c["p_s_nref_kt"][0] / c["p_s_bar"][0]  # n_ref kT
-        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['p_s_nref_kt'][0] * root_k:.3f} | "
+        lines.append(f"| {c['scene']} | {c['kt_r']:.2g} | {c['nc']} | {c['particles']} | {c['seed']} | {c['p_s_nref_kt'][0] * root_k:.3f} | "
                      f"{m / root_k:.3f} | {c['s_kmin_root'] / m ** 2:.1f} | {-gap_bar * 1e-4 / m ** 2:.1f} | "
                      f"{m * c['root_over_nref'] / (2 * gap):.3g} | {c['s_kmin_root']:.3g} |")
     (out / "spinodal_table.md").write_text("\n".join(lines) + "\n")
@@ -345,7 +362,7 @@ def main(argv=None):
     parser.add_argument("--particles", type=int, default=MAP_PARTICLES)
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--dt-fraction", type=float, default=0.3)
-    parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=MAP_SEED)
     parser.add_argument("--floor", type=float, default=FLOOR, help="lowest n/n_ref a cell's march reaches")
     parser.add_argument("--table-only", action="store_true", help="rewrite the cells, the table and the figure from the jsonl")
     args = parser.parse_args(argv)
@@ -358,23 +375,23 @@ def main(argv=None):
     if not args.table_only:
         for nc in args.neighbors:
             for name in args.scenes:
-                key = (name, nc, args.particles)
-                if any(r.get("kind") == "done" and (r["scene"], r["nc"], r["particles"]) == key for r in rows):
+                key = (name, nc, args.particles, args.seed)
+                if any(r.get("kind") == "done" and cell_key(r) == key for r in rows):
                     continue
                 scan_cell(name, nc, args, rows, log, command)
-                done = dict(kind="done", scene=name, nc=nc, particles=args.particles, command=command)
+                done = dict(kind="done", scene=name, nc=nc, particles=args.particles, seed=args.seed, command=command)
                 rows.append(done)
                 with log.open("a") as handle:
                     handle.write(json.dumps(done) + "\n")
     # the cells are derived from the runs each time, so a change of the analysis needs no rerun
-    cells = [summarize([r for r in rows if r.get("kind") == "run" and (r["scene"], r["nc"], r["particles"]) == key])
-             for key in dict.fromkeys((r["scene"], r["nc"], r["particles"]) for r in rows if r.get("kind") == "done")]
+    cells = [summarize([r for r in rows if r.get("kind") == "run" and cell_key(r) == key])
+             for key in dict.fromkeys(cell_key(r) for r in rows if r.get("kind") == "done")]
     (args.out / "spinodal_cells.json").write_text(json.dumps(dict(command=command, machine=describe_machine(), cells=cells), indent=1) + "\n")
     write_md(cells, args.out, command)
     # the map is the N = MAP_PARTICLES cells; other N are the box-size check beside it
-    draw([c for c in cells if c["particles"] == MAP_PARTICLES], args.out / "spinodal_map.png")
+    draw([c for c in cells if in_map(c)], args.out / "spinodal_map.png")
     print("SPINODAL_MAP rows for openmm_kernelbd/model.py:")
-    for c in sorted((c for c in cells if c["particles"] == MAP_PARTICLES), key=lambda c: (c["kt_r"], c["nc"])):
+    for c in sorted((c for c in cells if in_map(c)), key=lambda c: (c["kt_r"], c["nc"])):
         print(f"    {map_row(c)},")
 
 

@@ -29,8 +29,9 @@ def _cells_from_runs():
     """The map's cells, derived again from the runs in the committed jsonl by the benchmark's own analysis."""
     bench = _benchmark()
     rows = [json.loads(line) for line in (MAP / "spinodal_map.jsonl").read_text().splitlines()]
-    keys = dict.fromkeys((r["scene"], r["nc"], r["particles"]) for r in rows if r["kind"] == "done" and r["particles"] == bench.MAP_PARTICLES)
-    return [bench.summarize([r for r in rows if r["kind"] == "run" and (r["scene"], r["nc"], r["particles"]) == key]) for key in keys]
+    keys = dict.fromkeys(bench.cell_key(r) for r in rows if r["kind"] == "done")
+    cells = [bench.summarize([r for r in rows if r["kind"] == "run" and bench.cell_key(r) == key]) for key in keys]
+    return [c for c in cells if (c["particles"], c["seed"]) == (1000, 5)]  # the map; other N and seeds check it
 
 
 def _map_entry(cell):
