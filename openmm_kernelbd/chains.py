@@ -142,6 +142,7 @@ class ChainSprings(Term):
 
     name = "chain springs (chain_length=, bond_length=)"
     structured = True  # intrachain correlations lift S(k) above an ideal gas's
+    cheap_virial = True  # one term per bond
 
     def __init__(self, chain_length: int, bond_length: float):
         if not (math.isfinite(float(bond_length)) and float(bond_length) > 0):  # the spring constant is 3 kT/b^2

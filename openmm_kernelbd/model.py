@@ -20,6 +20,7 @@ import openmm.unit as u
 from . import box as boxes
 from . import chains, forces, units
 from .eos import Helfand
+from .forces import live
 from .fluid import Fluid
 from .integrators import INTEGRATORS, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
@@ -296,10 +297,14 @@ class KernelBDModel:
         system.setDefaultPeriodicBoxVectors(*boxes.vectors(edges))
         for _ in range(n_particles):
             system.addParticle(self.fluid.mass)
-        build.force_terms[system.addForce(implementation.build(self, n_particles, threads))] = None
-        for term in build.terms:
-            for force in term.forces(build):
-                build.force_terms[system.addForce(force)] = term
+        made = [(implementation.build(self, n_particles, threads), None)]
+        made += [(force, term) for term in build.terms for force in term.forces(build)]
+        for force, term in made:
+            token = live.token_of(force)  # read before the System takes the force
+            index = system.addForce(force)
+            build.force_terms[index] = term
+            if token is not None:
+                build.live_tokens[index] = token
         system.kernelbd_build = build  # what the workflows read (terms.build_of)
         return system
 

@@ -69,6 +69,9 @@ class Term:
     #: True when the term gives the melt structure at the kernel scale beyond an ideal
     #: gas's (bonds, walls): the guard's structure test is then off by default.
     structured: bool = False
+    #: True when ``virial`` needs no pair search (bonds, springs, a wall: O(N) numpy), so that
+    #: ``StressReporter``'s fast route may call it on every sample beside the numba passes' virials.
+    cheap_virial: bool = False
 
     def check(self, model) -> None:
         """Raise if the term does not fit the model (called by ``KernelBDModel``)."""
@@ -185,6 +188,9 @@ class Build:
     #: System force index -> the term that made it (None: the EoS force), filled by the builder;
     #: a force of the System not in it was added by hand
     force_terms: dict = field(default_factory=dict, compare=False)
+    #: System force index -> the token of its numba computation (``forces.live``), for the
+    #: forces that have one; filled by the builder
+    live_tokens: dict = field(default_factory=dict, compare=False)
 
     def term(self, kind):
         """The build's term of type ``kind``, or None."""

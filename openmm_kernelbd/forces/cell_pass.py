@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import math
 import os
+import uuid
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -26,6 +28,7 @@ import openmm.unit as u
 
 from ..box import vector_edges
 from ..kernels import PolynomialKernel
+from . import live
 
 # GNU OpenMP, numba's default threading layer on Linux, kills any process
 # forked after it ran (multiprocessing's default start method on Linux; the
@@ -409,6 +412,25 @@ def state_positions_and_edges(state, buffer: np.ndarray | None = None):
     return _in_nm(state.getPositions(asNumpy=True)), edges
 
 
+@dataclass(frozen=True)
+class Evaluation:
+    """One force evaluation as a Context ran it: what a reporter pairs ``virial`` with.
+
+    ``step`` is the State's step count (the integrators evaluate once per step,
+    before moving, so a step's evaluation belongs to the step it starts from),
+    ``time`` [ps] the State's time, ``positions`` [nm] (N, 3) as the State held
+    them, ``edges`` [nm] the box, ``parameters`` the global parameters (Cw, chi)
+    and ``virial`` the pass's W_ab [kJ/mol].
+    """
+
+    step: int
+    time: float
+    positions: np.ndarray
+    edges: np.ndarray
+    parameters: dict
+    virial: np.ndarray
+
+
 class CellPairPass:
     """Pass 1 over a cell list, shared by the EoS, square-gradient and chi forces.
 
@@ -416,6 +438,12 @@ class CellPairPass:
     threads), the cell grid of the current box and the pair cache: for each
     pair closer than rc, in chunk c's slots, the partner index ``_pair_j[c]``,
     the displacement d = r_i - r_j ``_pair_v[c, :, 0:3]`` and w'(r)/r ``_pair_v[c, :, 3]``.
+
+    A computation called by OpenMM (``__call__``) also keeps its last two
+    evaluations at different step counts (``evaluation_at``) and registers
+    itself under its ``token`` (``live``): that is how ``running.stress``
+    reads the virial of the Context's own copy. Subclasses give their
+    settings in ``_settings``; the pickle adds the token.
     """
 
     def __init__(self, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
@@ -438,22 +466,63 @@ class CellPairPass:
         self._grid = None
         self._stencil = None
         self._allocate_cache(0)
-        self._positions = np.empty((0, 3))  # kept between calls: see state_positions_and_edges
+        #: Shared by every pickled copy of this computation (forces.live).
+        self.token = uuid.uuid4().hex
+        #: The last evaluations OpenMM made, at most two, at different step counts, oldest first.
+        self._evaluations = []
         #: The configurational virial W_ab = sum over pairs of d_a F_b [kJ/mol] of the last
         #: force evaluation (None before the first): P_ab = (N kT delta_ab + W_ab)/V.
         self.last_virial = None
+
+    def _settings(self) -> dict:
+        """The constructor's arguments (what a pickle keeps)."""
+        raise NotImplementedError
+
+    def __getstate__(self):  # OpenMM pickles the computation: the settings and the token, not the buffers
+        return {**self._settings(), "token": self.token}
+
+    def __setstate__(self, state):
+        state = dict(state)
+        token = state.pop("token", None)  # None: a pickle made before tokens existed
+        self.__init__(**state)
+        if token is not None:
+            self.token = token
 
     def _allocate_cache(self, slots: int) -> None:
         self._pair_j = np.empty((self._n_chunks, slots), dtype=np.uint32)
         self._pair_v = np.empty((self._n_chunks, slots, 4))
 
     def _read(self, state):
-        """Positions [nm] (into the kept buffer) and box edges [nm] of the State OpenMM passes."""
+        """Positions [nm] (into a kept buffer) and box edges [nm] of the State OpenMM passes."""
         if not hasattr(state, "_getNumParticles"):
             return state_positions_and_edges(state)
-        if self._positions.shape[0] != state._getNumParticles():
-            self._positions = np.zeros((state._getNumParticles(), 3))
-        return state_positions_and_edges(state, self._positions)
+        n = state._getNumParticles()
+        # Two kept buffers, one per kept evaluation: take the buffer of the evaluation this call
+        # replaces (the last one when it is at the same step, else the older one) and drop that
+        # evaluation now, so that a call that fails leaves no record of positions it overwrote.
+        kept, step = self._evaluations, state.getStepCount()
+        if kept and kept[-1].step == step:
+            buffer = kept.pop().positions
+        elif len(kept) == 2:
+            buffer = kept.pop(0).positions
+        else:
+            buffer = np.zeros((n, 3))
+        if buffer.shape != (n, 3):
+            buffer = np.zeros((n, 3))
+        return state_positions_and_edges(state, buffer)
+
+    def _remember(self, state, positions, edges, parameters) -> None:
+        """Keep this call's evaluation (after it ran) and register the computation as live (``live``)."""
+        if not hasattr(state, "_getNumParticles"):
+            return  # not a State of a Context: nothing a reporter could look for
+        time = state.getTime().value_in_unit(u.picosecond)
+        record = Evaluation(state.getStepCount(), time, positions, edges, parameters, self.last_virial)
+        self._evaluations = (self._evaluations + [record])[-2:]
+        live.register(self)
+
+    def evaluation_at(self, step: int) -> Evaluation | None:
+        """The last evaluation OpenMM made at step count ``step``, if it is one of the two kept."""
+        return next((e for e in reversed(self._evaluations) if e.step == step), None)
 
     @staticmethod
     def _inputs(positions, box_lengths):

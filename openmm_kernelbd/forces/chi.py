@@ -36,6 +36,7 @@ import openmm.unit as u
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
 from ..terms import Term, species_per_particle  # noqa: F401  (species_per_particle: kept importable here)
+from . import live
 from .customgb import CHI, CW
 
 #: Name of the force in the System.
@@ -79,7 +80,7 @@ def chi_python_force(fluid, kernel: PolynomialKernel, cutoff: float, chi: float,
     from .chi_numba import ChiComputation  # numba only when asked for
 
     computation = ChiComputation(kernel, cutoff, species, chi_prefactor(fluid), threads)
-    force = openmm.PythonForce(computation, {CHI: check_chi(chi), CW: float(cw)})
+    force = live.tag(openmm.PythonForce(computation, {CHI: check_chi(chi), CW: float(cw)}), computation)
     force.setName(FORCE_NAME)
     force.setUsesPeriodicBoundaryConditions(True)
     return force

@@ -85,16 +85,15 @@ class ChiComputation(CellPairPass):
         self.species = np.ascontiguousarray(species, dtype=np.int64)
         self.prefactor = float(prefactor)
 
-    def __getstate__(self):  # OpenMM pickles the computation: the settings, not the buffers
+    def _settings(self):
         return {"kernel": self.kernel, "cutoff": self.cutoff, "species": self.species, "prefactor": self.prefactor, "threads": self.threads}
-
-    def __setstate__(self, state):
-        self.__init__(**state)
 
     def __call__(self, state):
         positions, edges = self._read(state)
         parameters = state.getParameters()
-        return self.energy_and_forces(positions, edges, parameters[CHI], parameters[CW])
+        result = self.energy_and_forces(positions, edges, parameters[CHI], parameters[CW])
+        self._remember(state, positions, edges, parameters)
+        return result
 
     def energy_and_forces(self, positions, box_lengths, chi: float, cw: float):
         """E_chi [kJ/mol] and its forces (N, 3) [kJ/mol/nm] of positions [nm] in an orthorhombic box [nm]."""

@@ -38,6 +38,7 @@ import openmm
 
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
+from . import live
 from .cell_pass import CellPairPass, jit, sort_into_cells, unsort_forces
 from .customgb import CW
 
@@ -115,15 +116,15 @@ class KernelDensityComputation(CellPairPass):
         super().__init__(kernel, cutoff, threads)
         self.fluid = fluid
 
-    def __getstate__(self):  # OpenMM pickles the computation: keep the settings, not the buffers
+    def _settings(self):
         return {"fluid": self.fluid, "kernel": self.kernel, "cutoff": self.cutoff, "threads": self.threads}
-
-    def __setstate__(self, state):
-        self.__init__(**state)
 
     def __call__(self, state):
         positions, edges = self._read(state)
-        return self.energy_and_forces(positions, edges, state.getParameters()[CW])
+        parameters = state.getParameters()
+        result = self.energy_and_forces(positions, edges, parameters[CW])
+        self._remember(state, positions, edges, parameters)
+        return result
 
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """Energy [kJ/mol] and forces, array (N, 3) [kJ/mol/nm], of ``positions`` [nm]
@@ -206,7 +207,8 @@ def kernel_density_python_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: 
     """
     if not (isinstance(cw, (int, float)) and math.isfinite(cw) and cw > 0):
         raise ValueError(f"cw must be a positive number, got {cw!r}")
-    force = openmm.PythonForce(KernelDensityComputation(fluid, kernel, cutoff, threads), {CW: float(cw)})
+    computation = KernelDensityComputation(fluid, kernel, cutoff, threads)
+    force = live.tag(openmm.PythonForce(computation, {CW: float(cw)}), computation)
     force.setName("KernelDensityEoS")
     force.setUsesPeriodicBoundaryConditions(True)
     return force

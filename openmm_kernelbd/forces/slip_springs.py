@@ -102,6 +102,7 @@ class SlipSprings(Term):
     name = "slip-springs (slip_springs=SlipSprings)"
     needs = frozenset({"chains"})
     structured = True
+    cheap_virial = True  # one term per spring
 
     def __init__(self, *, mean_square_length=None, entanglement_mass=None, activity=None, attempt_radius=None,
                  hop_rate=None, hop_interval: int = 10, intrachain: bool = False, seed: int = 1):

@@ -73,6 +73,7 @@ import openmm.unit as u
 from .. import units
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
+from . import live
 from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
 from ..terms import Term
 from .customgb import CW
@@ -212,15 +213,15 @@ class SquareGradientComputation(CellPairPass):
         # w'/r comes from the pair cache; (w'' - w'/r) per pair from these coefficients.
         _, self._t = _sg_coefficients(kernel, self.cutoff)
 
-    def __getstate__(self):  # OpenMM pickles the computation: the settings, not the buffers
+    def _settings(self):
         return {"kernel": self.kernel, "cutoff": self.cutoff, "kappa_sg": self.kappa_sg, "threads": self.threads}
-
-    def __setstate__(self, state):
-        self.__init__(**state)
 
     def __call__(self, state):
         positions, edges = self._read(state)
-        return self.energy_and_forces(positions, edges, state.getParameters()[CW])
+        parameters = state.getParameters()
+        result = self.energy_and_forces(positions, edges, parameters[CW])
+        self._remember(state, positions, edges, parameters)
+        return result
 
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """A_SG [kJ/mol] and its forces (N, 3) [kJ/mol/nm] for ``positions`` [nm] in an orthorhombic box [nm]."""
@@ -259,7 +260,8 @@ def square_gradient_force(kernel: PolynomialKernel, cutoff: float, kappa_sg, cw:
         raise ValueError("kappa_sg = 0 has no square-gradient force: add none (add_square_gradient does that)")
     if not (isinstance(cw, (int, float)) and math.isfinite(cw) and cw > 0):
         raise ValueError(f"cw must be a positive number, got {cw!r}")
-    force = openmm.PythonForce(SquareGradientComputation(kernel, cutoff, kappa, threads), {CW: float(cw)})
+    computation = SquareGradientComputation(kernel, cutoff, kappa, threads)
+    force = live.tag(openmm.PythonForce(computation, {CW: float(cw)}), computation)
     force.setName(FORCE_NAME)
     force.setUsesPeriodicBoundaryConditions(True)
     return force

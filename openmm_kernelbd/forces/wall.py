@@ -88,6 +88,7 @@ class FlatWall(Term):
     # -- the term (terms.Term): ``KernelBDModel(..., wall=FlatWall(...))`` ----------------
     name = "flat wall (wall=FlatWall)"
     structured = True  # layering at the surface lifts S(k) above an ideal gas's
+    cheap_virial = True  # one term per particle
 
     @classmethod
     def from_keyword(cls, value):

@@ -1,9 +1,25 @@
 """An OpenMM reporter for the full pressure tensor, written to CSV and fed to a multiple-tau correlator.
 
-Every ``interval`` steps it computes ``pressure.pressure_tensor`` of the
-Simulation's build (EoS, ideal and every term: chain springs, square
-gradient, chi, wall and any term with a ``virial``; on every backend, since
-it is a numpy recomputation from the positions) and
+Every ``interval`` steps it takes the pressure tensor of the Simulation's
+build (EoS, ideal and every term: chain springs, square gradient, chi, wall,
+slip-springs and any term with a ``virial``) by one of two routes, and says
+which (``route``, ``samples``, ``reason``):
+
+- ``"numba"``, the fast route (``live_virial``): the virials the numba passes
+  summed in the step's own force evaluation, plus the cheap terms' numpy
+  virials at the positions that evaluation saw. The integrators evaluate the
+  forces before they move, so a report at step s gives the state the last
+  step started from: the row is labelled step s - 1 (and its time), every
+  row alike, so the samples stay ``interval`` steps apart;
+- ``"numpy"``: ``pressure.pressure_tensor`` recomputed from the current
+  positions (row labelled s), where the fast route cannot serve the System
+  (the customgb backend, the chi term's CustomNonbondedForce, a GPU
+  platform: ``reason``) or, for one sample, finds no single live evaluation
+  of step s - 1 (the same System in two Contexts); that sample is then one
+  step late, and a ``RuntimeWarning`` says so once.
+
+Both give the same tensor of the same state (tests/test_stress_fast.py).
+Each sample
 
 - writes one row ``step, time_ps, Pxx, Pyy, Pzz, Pxy, Pxz, Pyz`` (pressure
   tensor P = -sigma, kJ/mol/nm^3, as the header says), flushed at once, so a
@@ -21,13 +37,17 @@ step, dropping a row cut short by the kill; then add
 a gap or a repeat. The in-memory
 correlators hold only this process's samples; the CSV is the whole record
 (``read_stress``), from which ``stress_relaxation`` recomputes G(t).
-The reporter reads positions itself, so it adds a ``getState`` per report;
-it uses the Context's current Cw.
+The numpy route reads positions itself, so it adds a ``getState`` of the
+positions per report and uses the Context's current Cw; the fast route uses
+the Cw of the evaluation it reads. docs/benchmarks/stress_cost.md measures both.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+import openmm
 import openmm.unit as u
 
 from ..analysis.rheology import new_correlator, stress_channels
@@ -35,6 +55,7 @@ from ..box import state_edges
 from ..forces import CW
 from ..pressure import pressure_tensor
 from ..terms import build_of, require
+from .live_virial import LiveVirial
 
 COLUMNS = ("step", "time_ps", "Pxx_kj_mol_nm3", "Pyy_kj_mol_nm3", "Pzz_kj_mol_nm3",
            "Pxy_kj_mol_nm3", "Pxz_kj_mol_nm3", "Pyz_kj_mol_nm3")
@@ -71,27 +92,55 @@ class StressReporter:
             if not append:
                 self._out.write(",".join(COLUMNS) + "\n")
                 self._out.flush()
-        self._checked = False
+        self._live = None  # the fast route's LiveVirial, made at the first report
+        #: "numba" or "numpy": the route of the last sample (None before the first)
+        self.route = None
+        #: samples taken by each route
+        self.samples = {"numba": 0, "numpy": 0}
+        #: why the numpy route was taken (None while every sample took the fast route)
+        self.reason = None
 
     def describeNextReport(self, simulation):
         steps = self.interval - simulation.currentStep % self.interval
-        return {"steps": steps, "periodic": False, "include": ["positions"]}
+        fast = self._live is not None and self._live.reason is None  # the fast route reads no positions
+        return {"steps": steps, "periodic": False, "include": [] if fast else ["positions"]}
 
     def report(self, simulation, state):
         build = build_of(simulation)
-        if not self._checked:
+        if self._live is None or self._live.build is not build:
             require(build.terms, "virial", "StressReporter")
-            self._checked = True
-        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
-        tensor = pressure_tensor(build, positions, state_edges(state), simulation.context.getParameter(CW))
+            self._live = LiveVirial(build, simulation.context.getPlatform().getName())
+            self.reason = self._live.reason
+        found = None if self._live.reason is not None else self._live.tensor(state.getStepCount() - 1)
+        if found is not None:
+            step, time_ps, tensor = found
+            self.route = "numba"
+        else:
+            step, time_ps, tensor = self._numpy_sample(simulation, state, build)
+            self.route = "numpy"
+            if self._live.reason is None:
+                self.reason = f"step {step}: {self._live.miss}"
+                if self.samples["numba"]:
+                    warnings.warn(f"StressReporter: the sample at step {step} took the numpy route ({self._live.miss}), "
+                                  f"one step later than the fast route's rows: the correlators' spacing is off by one "
+                                  f"step there", RuntimeWarning, stacklevel=2)
+        self.samples[self.route] += 1
         components = tensor[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
         if not self.correlators or self.correlators[-1].samples >= self.block_samples:
             self.correlators.append(new_correlator())
         self.correlators[-1].add(stress_channels(components[None])[0])
         if self._out is not None:
-            time_ps = state.getTime().value_in_unit(u.picosecond)
-            self._out.write(f"{simulation.currentStep},{time_ps!r}," + ",".join(repr(float(v)) for v in components) + "\n")
+            self._out.write(f"{step},{time_ps!r}," + ",".join(repr(float(v)) for v in components) + "\n")
             self._out.flush()
+
+    @staticmethod
+    def _numpy_sample(simulation, state, build):
+        """(step, time [ps], tensor) of the current state by ``pressure_tensor`` (the numpy route)."""
+        if not state.getDataTypes() & openmm.State.Positions:  # a fast-route report asked for no positions
+            state = simulation.context.getState(getPositions=True)
+        positions = state.getPositions(asNumpy=True).value_in_unit(u.nanometer)
+        tensor = pressure_tensor(build, positions, state_edges(state), simulation.context.getParameter(CW))
+        return state.getStepCount(), state.getTime().value_in_unit(u.picosecond), tensor
 
     def close(self):
         if self._out is not None and not self._out.closed:
