@@ -56,17 +56,34 @@ def _stretch_difference(context, e):
     return -de / float(np.linalg.det(vectors))
 
 
-@pytest.mark.parametrize("backend", ["customgb", "numba"])
-def test_rows_are_the_pressure_tensor_of_every_term(tmp_path, backend):
+class _Positions:
+    """Keeps the positions of every step (asks for no energy, so it makes the Context evaluate nothing)."""
+
+    def __init__(self):
+        self.at = {}
+
+    def describeNextReport(self, simulation):
+        return {"steps": 1, "periodic": False, "include": ["positions"]}
+
+    def report(self, simulation, state):
+        self.at[state.getStepCount()] = state.getPositions(asNumpy=True)
+
+
+@pytest.mark.parametrize("backend, fast, route, first", [("customgb", True, "numpy", 5), ("numba", True, "numba", 4),
+                                                         ("numba", False, "numpy", 5)])
+def test_rows_are_the_pressure_tensor_of_every_term(tmp_path, backend, fast, route, first):
+    """Both routes: the numpy route's rows are the current step, the fast route's the step the last step started from."""
     model, simulation = _simulation(backend)
-    reporter = StressReporter(tmp_path / "stress.csv", 5)
-    simulation.reporters.append(reporter)
+    reporter, positions = StressReporter(tmp_path / "stress.csv", 5, fast=fast), _Positions()
+    simulation.reporters += [positions, reporter]
     simulation.step(20)
     reporter.close()
+    assert reporter.route == route and reporter.samples[route] == 4
     steps, times, p = read_stress(tmp_path / "stress.csv")
-    np.testing.assert_array_equal(steps, [5, 10, 15, 20])
+    np.testing.assert_array_equal(steps, first + np.arange(4) * 5)
     np.testing.assert_allclose(times, steps * simulation.integrator.getStepSize().value_in_unit(u.picosecond))
-    last = p[-1]  # the state the Context is in now
+    last = p[-1]
+    simulation.context.setPositions(positions.at[steps[-1]])  # the labelled state
     trace = last[:3].mean()
     assert trace == pytest.approx(pressure_by_volume_scaling(simulation.context, model), rel=FD_TOLERANCE, abs=FD_TOLERANCE)
     stretch = _stretch_difference(simulation.context, FD_STEP)
@@ -115,7 +132,7 @@ def test_file_none_append_and_errors(tmp_path):
     second.close()
     lines = path.read_text().splitlines()
     assert lines[0] == ",".join(COLUMNS) and "kj_mol_nm3" in lines[0] and len(lines) == 5
-    assert [int(line.split(",")[0]) for line in lines[1:]] == [44, 48, 52, 56]
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [43, 47, 51, 55]  # the fast route: one step back
     # G(t) from the correlators fed on the fly equals G(t) of the file's series (one block each)
     both = StressReporter(tmp_path / "both.csv", 3)
     simulation.reporters[:] = [both]
@@ -151,5 +168,5 @@ def test_a_killed_run_resumes_its_rows(tmp_path):
     simulation.step(10)
     reporter.close()
     steps, _, p = read_stress(path)
-    np.testing.assert_array_equal(steps, [5, 10, 15, 20, 25, 30])
+    np.testing.assert_array_equal(steps, [4, 9, 14, 19, 24, 29])  # the fast route: one step back
     assert np.all(np.isfinite(p))

@@ -524,6 +524,11 @@ class CellPairPass:
         """The last evaluation OpenMM made at step count ``step``, if it is one of the two kept."""
         return next((e for e in reversed(self._evaluations) if e.step == step), None)
 
+    @property
+    def latest_step(self) -> int | None:
+        """The step count of the last evaluation OpenMM made (None before the first)."""
+        return self._evaluations[-1].step if self._evaluations else None
+
     @staticmethod
     def _inputs(positions, box_lengths):
         """``positions`` [nm] as a contiguous (N, 3) float array and the three box edges [nm]."""

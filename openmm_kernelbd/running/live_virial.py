@@ -29,8 +29,17 @@ customgb backend), a term with neither a pass nor a cheap virial (the chi
 term's CustomNonbondedForce), or a platform other than CPU and Reference
 (where OpenMM may hand a PythonForce wrapped positions, which the chain
 springs' virial cannot take). ``tensor`` returns None, with ``miss`` saying
-why, when no single live copy holds the evaluation asked for (none has run
-yet, or the System lives in two Contexts, whose copies it cannot tell apart).
+why, when the live copy holds no evaluation of the step asked for.
+
+Which copy: ``forces.live.latest``, the copy of the force OpenMM called
+last (the System's own object, or a pickled copy of a copied System): asked
+from inside a step, that is the stepping Context's, since nothing else runs
+between a step's force evaluation and its reports; ``tensor`` refuses one
+whose last evaluation is not at the step asked for or the one after (a
+reporter that evaluated another Context). What it cannot see: another
+Context of the same System that evaluated at the very step asked for between
+two ``step`` calls of a Leimkuhler-Matthews run that then reused that
+evaluation's cached forces instead of evaluating its own.
 """
 
 from __future__ import annotations
@@ -82,12 +91,17 @@ class LiveVirial:
         """``(step, time [ps], P (3, 3) [kJ/mol/nm^3])`` of the live evaluation at step count ``step``, or None (``miss``)."""
         evaluations = []
         for token in self.tokens:
-            found = live.copies(token)
-            if len(found) != 1:
-                self.miss = ("no Context has evaluated this System's numba forces" if not found else
-                             f"{len(found)} Contexts evaluate this System's numba forces")
+            found = live.latest(token)
+            if found is None:
+                self.miss = "no Context has evaluated this System's numba forces"
                 return None
-            evaluation = found[0].evaluation_at(step)
+            # Asked from inside the Context's step, the last evaluation is the Context's own (at
+            # step, or at step + 1 by another reporter's getState); one at another step came from
+            # elsewhere (another Context evaluated between this step and its report).
+            if found.latest_step not in (step, step + 1):
+                self.miss = f"the last force evaluation is at step {found.latest_step}, not {step} or {step + 1}"
+                return None
+            evaluation = found.evaluation_at(step)
             if evaluation is None:
                 self.miss = f"no force evaluation at step {step} is kept"
                 return None

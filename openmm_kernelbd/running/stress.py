@@ -14,9 +14,10 @@ which (``route``, ``samples``, ``reason``):
 - ``"numpy"``: ``pressure.pressure_tensor`` recomputed from the current
   positions (row labelled s), where the fast route cannot serve the System
   (the customgb backend, the chi term's CustomNonbondedForce, a GPU
-  platform: ``reason``) or, for one sample, finds no single live evaluation
-  of step s - 1 (the same System in two Contexts); that sample is then one
-  step late, and a ``RuntimeWarning`` says so once.
+  platform: ``reason``) or, for one sample, finds no evaluation of step
+  s - 1 (another reporter evaluated a second Context of the same System
+  in between); that sample is then one step late, and a ``RuntimeWarning``
+  says so.
 
 Both give the same tensor of the same state (tests/test_stress_fast.py).
 Each sample
@@ -77,15 +78,21 @@ class StressReporter:
         Continue an existing file (a resumed run) without a new header.
     block_samples : int
         Samples fed to each correlator before a new one starts (the blocks of the errors).
+    fast : bool
+        Take the fast route where it serves (module docstring); False: always the numpy route
+        (what docs/benchmarks/stress_cost.md compares it with).
     """
 
-    def __init__(self, file, interval: int, *, append: bool = False, block_samples: int = DEFAULT_BLOCK_SAMPLES):
+    def __init__(self, file, interval: int, *, append: bool = False, block_samples: int = DEFAULT_BLOCK_SAMPLES,
+                 fast: bool = True):
         self._out = None
         if not (isinstance(interval, (int, np.integer)) and not isinstance(interval, bool) and interval > 0):
             raise ValueError(f"interval must be a positive int (steps), got {interval!r}")
         if not (isinstance(block_samples, (int, np.integer)) and block_samples >= 16):
             raise ValueError(f"block_samples must be an int >= 16, got {block_samples!r}")
-        self.interval, self.block_samples = int(interval), int(block_samples)
+        if not isinstance(fast, bool):
+            raise ValueError(f"fast must be True or False, got {fast!r}")
+        self.interval, self.block_samples, self.fast = int(interval), int(block_samples), fast
         self.correlators = []
         if file is not None:
             self._out = open(file, "a" if append else "w")
@@ -110,6 +117,8 @@ class StressReporter:
         if self._live is None or self._live.build is not build:
             require(build.terms, "virial", "StressReporter")
             self._live = LiveVirial(build, simulation.context.getPlatform().getName())
+            if not self.fast:
+                self._live.reason = "asked for (fast=False)"
             self.reason = self._live.reason
         found = None if self._live.reason is not None else self._live.tensor(state.getStepCount() - 1)
         if found is not None:
