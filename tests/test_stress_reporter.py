@@ -12,6 +12,7 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep, stress_relaxation
+from openmm_kernelbd.forces import CW
 from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT
 from openmm_kernelbd.forces.wall import FlatWall
 from openmm_kernelbd.pressure import pressure_by_volume_scaling
@@ -74,6 +75,7 @@ class _Positions:
 def test_rows_are_the_pressure_tensor_of_every_term(tmp_path, backend, fast, route, first):
     """Both routes: the numpy route's rows are the current step, the fast route's the step the last step started from."""
     model, simulation = _simulation(backend)
+    simulation.context.setParameter(CW, 0.97)  # the Context's Cw, not the model's, enters every route
     reporter, positions = StressReporter(tmp_path / "stress.csv", 5, fast=fast), _Positions()
     simulation.reporters += [positions, reporter]
     simulation.step(20)
