@@ -1,13 +1,16 @@
 """The cost of StressReporter against a step: Table 1 melt, N = 2000, Nc = 128, numba backend, one thread.
 
-Interleaved repeats, in each one: a block of steps without a reporter, then
-blocks with ``StressReporter(None, interval)`` at interval 1, 10 and 100
-(the order rotated from repeat to repeat, so load drifts hit all alike),
-and ``CALLS`` direct calls of ``reporter.report`` on a fresh State (the
-call's own cost: ``getState`` of the positions, then ``pressure_tensor``).
-CPU time of this process (one thread) per step, medians over repeats; wall
-medians beside, for the load. The issue's goal: reporter cost at interval 1
-<= 10 % of a step.
+Both routes of the reporter (``running/stress.py``): the fast one (the numba
+passes' own virials, ``fast=True``, the default) and the numpy recomputation
+(``fast=False``, the only route before). Interleaved repeats, in each one: a
+block of steps without a reporter, then blocks with ``StressReporter(None,
+interval, fast=...)`` at interval 1, 10 and 100 for both routes (the order
+rotated from repeat to repeat, so load drifts hit all alike), and ``CALLS``
+direct calls of ``reporter.report`` on a fresh State for each route (the
+call's own cost: the ``getState`` the route needs, then the tensor). CPU time
+of this process (one thread) per step, medians over repeats; wall medians
+beside, for the load. The issue's goal: reporter cost at interval 1 <= 10 %
+of a step.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_cost.py --out docs/benchmarks
     python benchmarks/bench_stress_cost.py --quick --out /tmp/stress_cost
@@ -37,6 +40,7 @@ def parse(argv=None):
     parser.add_argument("--nc", type=float, default=128.0)
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--steps", type=int, default=100, help="steps per block at interval 1 (x interval, up to 1000, at the others)")
+    parser.add_argument("--threshold", type=float, default=0.10, help="the goal: overhead per step at interval 1")
     parser.add_argument("--calls", type=int, default=20, help="direct report calls per repeat")
     args = parser.parse_args(argv)
     args.command = "python benchmarks/bench_stress_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -51,6 +55,9 @@ def timed(function):
     return time.process_time() - cpu, time.perf_counter() - wall
 
 
+ROUTES = {"fast": True, "numpy": False}
+
+
 def main(argv=None):
     args = parse(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -62,25 +69,34 @@ def main(argv=None):
     simulation = model.create_simulation(args.particles, dynamics, platform="CPU", platform_properties={"Threads": "1"},
                                          backend="numba", seed=1)
     simulation.step(args.steps)  # compile and settle
-    samples = {"step": [], **{f"interval {i}": [] for i in INTERVALS}, "call": []}
-    walls = {key: [] for key in samples}
 
-    def block(interval):
+    def block(interval, fast):
         steps = args.steps if interval is None else min(1000, args.steps * interval)
-        simulation.reporters[:] = [] if interval is None else [StressReporter(None, interval)]
+        reporter = None if interval is None else StressReporter(None, interval, fast=fast)
+        simulation.reporters[:] = [] if reporter is None else [reporter]
         cpu, wall = timed(lambda: simulation.step(steps))
+        if reporter is not None:  # the route asked for is the route taken, every sample
+            taken, other = ("numba", "numpy") if fast else ("numpy", "numba")
+            assert reporter.samples[taken] == steps // interval and reporter.samples[other] == 0, reporter.samples
         return cpu / steps, wall / steps
 
-    def calls():
-        reporter = StressReporter(None, 1)
+    def calls(fast):
+        reporter = StressReporter(None, 1, fast=fast)
+        reporter.report(simulation, simulation.context.getState(getPositions=True, getParameters=True))  # its set-up
 
         def go():
-            for _ in range(args.calls):
-                reporter.report(simulation, simulation.context.getState(getPositions=True))
+            for _ in range(args.calls):  # the State each route asks OpenMM for (the fast one reads no positions)
+                reporter.report(simulation, simulation.context.getState(getPositions=not fast, getParameters=True))
         cpu, wall = timed(go)
+        assert reporter.route == ("numba" if fast else "numpy")
         return cpu / args.calls, wall / args.calls
 
-    tasks = [("step", lambda: block(None))] + [(f"interval {i}", lambda i=i: block(i)) for i in INTERVALS] + [("call", calls)]
+    tasks = [("step", lambda: block(None, True))]
+    for route, fast in ROUTES.items():
+        tasks += [(f"{route} interval {i}", lambda i=i, fast=fast: block(i, fast)) for i in INTERVALS]
+        tasks += [(f"{route} call", lambda fast=fast: calls(fast))]
+    samples = {name: [] for name, _ in tasks}
+    walls = {name: [] for name, _ in tasks}
     for repeat in range(args.repeats):
         shift = repeat % len(tasks)
         for name, task in tasks[shift:] + tasks[:shift]:
@@ -88,21 +104,25 @@ def main(argv=None):
             samples[name].append(cpu)
             walls[name].append(wall)
         print(f"repeat {repeat + 1}/{args.repeats}: step {np.median(samples['step']) * 1e3:.3f} ms CPU, "
-              f"call {np.median(samples['call']) * 1e3:.3f} ms CPU", flush=True)
+              f"fast call {np.median(samples['fast call']) * 1e3:.3f} ms, numpy call {np.median(samples['numpy call']) * 1e3:.3f} ms",
+              flush=True)
     simulation.reporters[:] = []
     median = {k: float(np.median(v)) for k, v in samples.items()}
     wall = {k: float(np.median(v)) for k, v in walls.items()}
     step = median["step"]
     rows = []
-    for i in INTERVALS:
-        key = f"interval {i}"
-        rows.append({"interval": i, "cpu_ms_per_step": median[key] * 1e3, "overhead_per_step": median[key] / step - 1,
-                     "call_per_step_predicted": median["call"] / i / step, "wall_ms_per_step": wall[key] * 1e3})
+    for route in ROUTES:
+        for i in INTERVALS:
+            key = f"{route} interval {i}"
+            rows.append({"route": route, "interval": i, "cpu_ms_per_step": median[key] * 1e3,
+                         "overhead_per_step": median[key] / step - 1,
+                         "call_per_step_predicted": median[f"{route} call"] / i / step, "wall_ms_per_step": wall[key] * 1e3})
     with open(args.out / "stress_cost.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     load_after = os.getloadavg()
+    fast_1 = next(r for r in rows if r["route"] == "fast" and r["interval"] == 1)
     lines = [
         "# The cost of StressReporter against a step",
         "",
@@ -111,24 +131,29 @@ def main(argv=None):
         f"after {[round(x, 2) for x in load_after]}.",
         "",
         f"Table 1 HDPE melt (Nm = 32, kt_rm = 1), N = {args.particles}, Nc = {args.nc:g}, NVT, dt = 0.1 dt_crit, numba backend, "
-        f"OpenMM CPU platform with 1 thread. Medians over {args.repeats} interleaved repeats of CPU time of this process.",
+        f"OpenMM CPU platform with 1 thread. Medians over {args.repeats} interleaved repeats of CPU time of this process "
+        f"(`time.process_time`).",
         "",
-        f"A step without a reporter: {step * 1e3:.3f} ms CPU (wall {wall['step'] * 1e3:.3f} ms). "
-        f"One report call (getState of the positions + `pressure_tensor`, numpy): {median['call'] * 1e3:.3f} ms CPU "
-        f"= {median['call'] / step:.1f} steps (wall {wall['call'] * 1e3:.3f} ms).",
+        f"A step without a reporter: {step * 1e3:.3f} ms CPU (wall {wall['step'] * 1e3:.3f} ms). One report call: "
+        f"fast route (`fast=True`, the numba passes' virials; `getState` without positions) "
+        f"{median['fast call'] * 1e3:.3f} ms CPU = {100 * median['fast call'] / step:.1f} % of a step "
+        f"(wall {wall['fast call'] * 1e3:.3f} ms); numpy route (`fast=False`, the route before; `getState` of the positions + "
+        f"`pressure_tensor`) {median['numpy call'] * 1e3:.3f} ms CPU = {median['numpy call'] / step:.1f} steps "
+        f"(wall {wall['numpy call'] * 1e3:.3f} ms).",
         "",
-        "| interval | CPU ms/step with the reporter | overhead per step (measured) | call / (interval x step) | wall ms/step |",
-        "|---|---|---|---|---|",
+        "| route | interval | CPU ms/step with the reporter | overhead per step (measured) | call / (interval x step) | wall ms/step |",
+        "|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['interval']} | {r['cpu_ms_per_step']:.3f} | {100 * r['overhead_per_step']:.1f} % | "
+        lines.append(f"| {r['route']} | {r['interval']} | {r['cpu_ms_per_step']:.3f} | {100 * r['overhead_per_step']:.1f} % | "
                      f"{100 * r['call_per_step_predicted']:.1f} % | {r['wall_ms_per_step']:.3f} |")
+    met = fast_1["overhead_per_step"] <= args.threshold
     lines += [
         "",
-        f"Goal (issue 22): <= 10 % of a step at interval 1. The numpy route "
-        f"{'meets' if rows[0]['overhead_per_step'] <= 0.10 else 'does not meet'} it at interval 1; "
-        "first interval measured within 10 %: "
-        f"{next((str(r['interval']) for r in rows if r['overhead_per_step'] <= 0.10), 'none of ' + str(INTERVALS))}.",
+        f"Goal (issue 22): <= {100 * args.threshold:g} % of a step at interval 1. The fast route "
+        f"{'meets' if met else 'does not meet'} it: {100 * fast_1['overhead_per_step']:.1f} % measured at interval 1 "
+        f"(its call alone: {100 * fast_1['call_per_step_predicted']:.1f} %). The numpy route: "
+        f"{100 * rows[len(INTERVALS)]['overhead_per_step']:.0f} % at interval 1.",
     ]
     (args.out / "stress_cost.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

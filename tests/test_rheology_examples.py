@@ -32,6 +32,6 @@ def test_rouse_stress_relaxation_quick(tmp_path):
 
 def test_bench_stress_cost_quick(tmp_path):
     rows = load("benchmarks", "bench_stress_cost").main(["--quick", "--out", str(tmp_path)])
-    assert [r["interval"] for r in rows] == [1, 10, 100]
+    assert [(r["route"], r["interval"]) for r in rows] == [(route, i) for route in ("fast", "numpy") for i in (1, 10, 100)]
     assert all(r["cpu_ms_per_step"] > 0 for r in rows)
     assert "| interval |" in (tmp_path / "stress_cost.md").read_text()
