@@ -134,6 +134,10 @@ def _parser() -> argparse.ArgumentParser:
     advice.add_argument("--compressibility-tol", type=float, default=0.10, help="tolerance on kappa_sim/kappa_eos")
     advice.add_argument("--diffusion-tol", type=float, default=0.02, help="tolerance on D_sim/D_Einstein")
     advice.add_argument("--no-calibration", action="store_true", help="meet the tolerances without Cw or C_zeta calibration")
+    advice.add_argument("--slip-springs", action="store_true",
+                        help="the model has slip-springs (polyethylene defaults): their stiffness lowers the time step")
+    advice.add_argument("--bond-length", type=float, metavar="NM",
+                        help="chains of this bond length [nm]: their springs' stiffness lowers the time step")
     return parser
 
 
@@ -205,7 +209,15 @@ def advise_scene(args) -> int:
         scene = scenes.scene(args.scene, monomers_per_particle=args.nm, kt_rm=args.kappa)
     print(f"{scene.name}: kt_r = {scene.fluid.reduced_compressibility:.4g}")
     request = Request(args.density_tol, args.compressibility_tol, args.diffusion_tol, calibrate=not args.no_calibration)
-    print("\n".join(advise(scene.fluid, scene.friction, request).lines()))
+    terms = ()
+    if args.slip_springs:
+        from .forces.slip_springs import SlipSprings
+
+        terms = (SlipSprings(),)
+    if args.bond_length is not None and not args.bond_length > 0:
+        raise ValueError(f"--bond-length must be a positive length in nm, got {args.bond_length!r}")
+    bond_length = None if args.bond_length is None else args.bond_length * u.nanometer
+    print("\n".join(advise(scene.fluid, scene.friction, request, terms=terms, bond_length=bond_length).lines()))
     return 0
 
 

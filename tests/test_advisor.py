@@ -123,3 +123,32 @@ def test_advise_command_takes_a_paper_system_or_an_eos(capsys):
     assert by_eos.split("\n", 1)[1].split("dt =")[0] == by_name.split("\n", 1)[1].split("dt =")[0]
     assert main(["advise", "--helfand", rho_r, kappa_r, "--mass", "18.01528"]) == 2
     assert "--temperature" in capsys.readouterr().err
+
+
+def test_the_time_step_includes_the_models_terms():
+    """Slip-springs (and chain springs) stiffen the model: the advised dt is the same fraction of the smaller dt_crit."""
+    from openmm_kernelbd import SlipSprings
+
+    scene = hdpe_melt(32, 1.0)
+    probe = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
+    b = 2.0 * u.nanometer
+    plain = advise(scene.fluid, scene.friction, Request(compressibility=0.35), CHART)
+    springs = advise(scene.fluid, scene.friction, Request(compressibility=0.35), CHART, terms=(SlipSprings(),), bond_length=b)
+    assert (springs.n_neighbors, springs.dt_fraction) == (plain.n_neighbors, plain.dt_fraction)  # the same chart row
+    model = KernelBDModel(scene.fluid, n_neighbors=plain.n_neighbors, slip_springs=SlipSprings())
+    expected = plain.dt_fraction * critical_timestep(model, probe, bond_length=b)
+    assert springs.timestep.value_in_unit(u.picosecond) == pytest.approx(expected.value_in_unit(u.picosecond), rel=1e-12)
+    # resolved: the terms lower the step by far more than the comparison's tolerance
+    assert springs.timestep < 0.9 * plain.timestep
+    assert any("slip-springs" in line and "plain melt" in line for line in springs.lines())
+
+
+def test_a_term_without_a_stiffness_bound_is_refused_by_name():
+    from openmm_kernelbd.terms import Term, TermNotSupported
+
+    class Unbounded(Term):
+        name = "unbounded test term"
+
+    scene = hdpe_melt(32, 1.0)
+    with pytest.raises(TermNotSupported, match="advise cannot honour the model's unbounded test term"):
+        advise(scene.fluid, scene.friction, Request(compressibility=0.35), CHART, terms=(Unbounded(),))

@@ -99,3 +99,17 @@ def test_advise_reads_the_committed_chart(capsys):
     assert "calibration needed: none" in loose and "integrator leimkuhler-matthews" in loose
     assert main(["advise", "--compressibility-tol", "0.01"]) == 2
     assert "no measured setting" in capsys.readouterr().err
+
+def test_advise_with_slip_springs_gives_the_stiffer_models_step(capsys):
+    import re
+
+    def dt(arguments):
+        assert main(["advise", *arguments]) == 0
+        out = capsys.readouterr().out
+        return float(re.search(r"dt = ([0-9.e+-]+) ps", out).group(1)), out
+
+    plain, _ = dt([])
+    springs, out = dt(["--slip-springs", "--bond-length", "2.0"])
+    assert springs < 0.9 * plain and "slip-springs" in out and "plain melt" in out
+    assert main(["advise", "--bond-length", "-1"]) == 2
+    assert "--bond-length must be a positive length in nm, got -1.0" in capsys.readouterr().err

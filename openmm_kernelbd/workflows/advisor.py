@@ -15,7 +15,12 @@ chart row is one scene, Nc, integrator and dt/dt_crit with, all with standard er
 
 Outcomes depend on the reduced compressibility kt_r, Nc and dt/dt_crit (docs/theory.md
 section 1), so a user's fluid is matched to the chart scene of nearest kt_r, and the
-time step is that fraction of the fluid's own predicted dt_crit.
+time step is that fraction of the fluid's own predicted dt_crit: ``critical_timestep``
+of the model at the chart's Nc with the model's terms (``terms=``: slip-springs, a
+wall, the square gradient, ... each adds its ``stiffness_bound``; chains by
+``bond_length``), so a stiffer model gets a smaller step. A term that cannot bound
+its stiffness is refused by name (``terms.TermNotSupported``). The chart's accuracy
+columns are the plain melt's; the advice says so when the model has terms.
 
 The chart was measured at a few kt_r, Nc and dt/dt_crit only. ``chart_position``
 places a fluid (and, optionally, a setting) among them; the advice says when the
@@ -40,6 +45,7 @@ import openmm.unit as u
 from ..analysis import Estimate
 from ..model import BrownianDynamics, KernelBDModel
 from ..stability.estimate import critical_timestep
+from ..terms import require
 
 #: The columns of a chart file.
 CHART_FIELDS = (
@@ -159,6 +165,7 @@ class Advice:
     needs_c_zeta: bool
     chart_row: dict
     position: tuple = ()  # chart_position of the fluid's kt_r
+    terms: tuple = ()  # the model's terms, whose stiffness is in the time step
 
     def lines(self) -> list[str]:
         r = self.chart_row
@@ -178,6 +185,9 @@ class Advice:
 
         measured = (f"measured on chart scene {r['scene']} (kt_r = {r['kt_r']:.3g}), Cw = 1: n/n_eos = {ratio('density_ratio')}, "
                     f"kappa/kappa_eos = {ratio('compressibility_ratio')}, D/D_E = {ratio('diffusion_ratio')}")
+        if self.terms:
+            margin.append(f"note: dt_crit includes the stiffness of the model's {', '.join(t.name for t in self.terms)}; "
+                          "the chart's accuracy below was measured on the plain melt, without them")
         lines = position + margin + [
             f"Nc = {self.n_neighbors:g}, integrator {self.integrator}, dt = {self.timestep.value_in_unit(u.picosecond):.4g} ps "
             f"({self.dt_fraction:g} of the predicted dt_crit)",
@@ -209,8 +219,16 @@ def _meets(row, request: Request):
     return True, not raw_ok["density"] or not raw_ok["compressibility"], not raw_ok["diffusion"]
 
 
-def advise(fluid, friction, request: Request = Request(), chart: list[dict] | None = None) -> Advice:
-    """The cheapest chart entry for ``fluid`` (with particle ``friction``) that meets ``request``."""
+def advise(fluid, friction, request: Request = Request(), chart: list[dict] | None = None, *, terms=(),
+           bond_length=None) -> Advice:
+    """The cheapest chart entry for ``fluid`` (with particle ``friction``) that meets ``request``.
+
+    ``terms`` are the model's terms beside the EoS (``model.terms``) and
+    ``bond_length`` (Quantity [length]) the chains' bond length, if any: the
+    time step is the chart row's fraction of ``critical_timestep`` with them.
+    """
+    terms = tuple(terms)
+    require(terms, "stiffness_bound", "advise", "the time step could not include its stiffness")
     rows = read_chart() if chart is None else chart
     kt_r = fluid.reduced_compressibility
     nearest = min({r["scene"]: r["kt_r"] for r in rows}.items(), key=lambda item: abs(math.log(item[1] / kt_r)))[0]
@@ -228,6 +246,7 @@ def advise(fluid, friction, request: Request = Request(), chart: list[dict] | No
         )
     _, row, needs_cw, needs_c_zeta = min(candidates, key=lambda c: c[0])
     model = KernelBDModel(fluid, n_neighbors=row["nc"])
-    estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction))
+    estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction), terms=terms,
+                                 bond_length=bond_length)
     return Advice(row["nc"], row["integrator"], row["dt_fraction"], row["dt_fraction"] * estimate, needs_cw, needs_c_zeta, row,
-                  tuple(chart_position(kt_r, rows)))
+                  tuple(chart_position(kt_r, rows)), terms)
