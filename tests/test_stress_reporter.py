@@ -172,3 +172,26 @@ def test_a_killed_run_resumes_its_rows(tmp_path):
     steps, _, p = read_stress(path)
     np.testing.assert_array_equal(steps, [4, 9, 14, 19, 24, 29])  # the fast route: one step back
     assert np.all(np.isfinite(p))
+
+
+def test_a_checkpoint_one_step_before_a_report_is_resumed_without_a_repeat(tmp_path):
+    """The fast route's row of step 9 is written at step 10: cut back to a checkpoint of step 9, it stays, and is not written twice."""
+    from openmm_kernelbd.running.checkpoint import resume, save_checkpoint
+
+    _, simulation = _simulation("numba", terms={})
+    path, checkpoint = tmp_path / "stress.csv", tmp_path / "state.chk"
+    reporter = StressReporter(path, 5)
+    simulation.reporters.append(reporter)
+    simulation.step(9)
+    save_checkpoint(simulation, checkpoint)
+    simulation.step(6)
+    reporter.close()
+    simulation.reporters[:] = []
+    assert resume(simulation, checkpoint, state_csv=path) == 9
+    reporter = StressReporter(path, 5, append=True)
+    simulation.reporters.append(reporter)
+    simulation.step(6)
+    reporter.close()
+    steps, _, _ = read_stress(path)
+    np.testing.assert_array_equal(steps, [4, 9, 14])
+    assert reporter.samples["numba"] == 1  # step 14; the repeat of step 9 was skipped

@@ -35,7 +35,9 @@ state_csv=the_stress_csv)`` (or ``checkpoint.truncate_csv(the_stress_csv,
 step)`` beside another state CSV) cuts the file back to the checkpoint's
 step, dropping a row cut short by the kill; then add
 ``StressReporter(file, interval, append=True)``: the rows continue without
-a gap or a repeat. The in-memory
+a gap or a repeat (a fast-route row of the checkpoint's own step, written one
+step after it, is kept by the cut; the appending reporter skips any sample at
+or before the file's last row). The in-memory
 correlators hold only this process's samples; the CSV is the whole record
 (``read_stress``), from which ``stress_relaxation`` recomputes G(t).
 The numpy route reads positions itself, so it adds a ``getState`` of the
@@ -94,6 +96,7 @@ class StressReporter:
             raise ValueError(f"fast must be True or False, got {fast!r}")
         self.interval, self.block_samples, self.fast = int(interval), int(block_samples), fast
         self.correlators = []
+        self._last_row = _last_step(file) if append and file is not None else None
         if file is not None:
             self._out = open(file, "a" if append else "w")
             if not append:
@@ -133,6 +136,8 @@ class StressReporter:
                     warnings.warn(f"StressReporter: the sample at step {step} took the numpy route ({self._live.miss}), "
                                   f"one step later than the fast route's rows: the correlators' spacing is off by one "
                                   f"step there", RuntimeWarning, stacklevel=2)
+        if self._last_row is not None and step <= self._last_row:
+            return  # the file has this state already (a resumed run's first fast-route sample)
         self.samples[self.route] += 1
         components = tensor[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
         if not self.correlators or self.correlators[-1].samples >= self.block_samples:
@@ -157,6 +162,22 @@ class StressReporter:
 
     def __del__(self):
         self.close()
+
+
+def _last_step(file) -> int | None:
+    """The step of the last complete row of a StressReporter CSV (None: no rows, or no file)."""
+    try:
+        with open(file, "rb") as handle:
+            handle.seek(0, 2)
+            handle.seek(max(0, handle.tell() - 4096))  # a row is ~150 bytes: the last one is in here
+            lines = handle.read().decode().splitlines()
+    except FileNotFoundError:
+        return None
+    for line in reversed(lines):
+        first = line.split(",", 1)[0]
+        if first.isdigit():
+            return int(first)
+    return None
 
 
 def read_stress(file):
