@@ -9,7 +9,8 @@ is a ``Term``: an object that knows
 - what it adds to the stiffness behind ``stability.critical_timestep``
   (``stiffness_bound``) and, where it is exact for the homogeneous density
   modes, to ``stability.bias`` (``mode_stiffness``);
-- its part of the pressure tensor (``virial``);
+- its part of the pressure tensor (``virial``), and whether that is cheap
+  enough (no pair search) for a reporter to call at every step (``cheap_virial``);
 - whether and how it goes into a LAMMPS export (``lammps``);
 - what it does between steps and keeps in a checkpoint (``after_steps``,
   ``state``/``restore``), for terms with state of their own.

@@ -16,7 +16,9 @@ The opt-in terms live beside them, one module each, every one a
 ``chi_numba.py``) and the flat wall (``wall.py``); chain springs are
 ``chains.ChainSprings``. ``TERMS`` registers the ``KernelBDModel`` keyword
 that makes each one; it is the only place that names them. ``cell_pass.py``
-is the pair pass the three numba forces share. numba is imported only when
+is the pair pass the three numba forces share; ``live.py`` finds the copy of
+a numba computation that a Context runs (its last virial, for
+``running.stress``). numba is imported only when
 a numba force or term is built.
 """
 
