@@ -5,7 +5,9 @@ passes' own virials, ``fast=True``, the default) and the numpy recomputation
 (``fast=False``, the only route before). Interleaved repeats, in each one: a
 block of steps without a reporter, then blocks with ``StressReporter(None,
 interval, fast=...)`` at interval 1, 10 and 100 for both routes (the order
-rotated from repeat to repeat, so load drifts hit all alike), and ``CALLS``
+rotated from repeat to repeat, so load drifts hit all alike), a block with a
+reporter that does nothing at interval 1 (what OpenMM's reporting every step
+costs whatever the reporter), and ``CALLS``
 direct calls of ``reporter.report`` on a fresh State for each route (the
 call's own cost: the ``getState`` the route needs, then the tensor). CPU time
 of this process (one thread) per step, medians over repeats; wall medians
@@ -39,13 +41,16 @@ def parse(argv=None):
     parser.add_argument("--particles", type=int, default=2000)
     parser.add_argument("--nc", type=float, default=128.0)
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--steps", type=int, default=100, help="steps per block at interval 1 (x interval, up to 1000, at the others)")
+    parser.add_argument("--steps", type=int, default=100,
+                        help="steps per numpy-route block at interval 1 (x interval, up to 1000, at the others)")
+    parser.add_argument("--fast-steps", type=int, default=1000,
+                        help="steps per block without a reporter, with the fast route and with the idle reporter")
     parser.add_argument("--threshold", type=float, default=0.10, help="the goal: overhead per step at interval 1")
     parser.add_argument("--calls", type=int, default=20, help="direct report calls per repeat")
     args = parser.parse_args(argv)
     args.command = "python benchmarks/bench_stress_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.quick:
-        args.particles, args.nc, args.repeats, args.steps, args.calls = 300, 32.0, 2, 10, 3
+        args.particles, args.nc, args.repeats, args.steps, args.fast_steps, args.calls = 300, 32.0, 2, 10, 100, 3
     return args
 
 
@@ -56,6 +61,16 @@ def timed(function):
 
 
 ROUTES = {"fast": True, "numpy": False}
+
+
+class IdleReporter:
+    """Reports every step and does nothing: OpenMM's own cost of stopping for a report."""
+
+    def describeNextReport(self, simulation):
+        return {"steps": 1, "periodic": False, "include": []}
+
+    def report(self, simulation, state):
+        pass
 
 
 def main(argv=None):
@@ -70,10 +85,10 @@ def main(argv=None):
                                          backend="numba", seed=1)
     simulation.step(args.steps)  # compile and settle
 
-    def block(interval, fast):
-        steps = args.steps if interval is None else min(1000, args.steps * interval)
-        reporter = None if interval is None else StressReporter(None, interval, fast=fast)
-        simulation.reporters[:] = [] if reporter is None else [reporter]
+    def block(interval, fast, idle=False):
+        steps = args.fast_steps if (fast or interval is None) else min(1000, args.steps * interval)
+        reporter = None if interval is None or idle else StressReporter(None, interval, fast=fast)
+        simulation.reporters[:] = [IdleReporter()] if idle else [] if reporter is None else [reporter]
         cpu, wall = timed(lambda: simulation.step(steps))
         if reporter is not None:  # the route asked for is the route taken, every sample
             taken, other = ("numba", "numpy") if fast else ("numpy", "numba")
@@ -91,7 +106,7 @@ def main(argv=None):
         assert reporter.route == ("numba" if fast else "numpy")
         return cpu / args.calls, wall / args.calls
 
-    tasks = [("step", lambda: block(None, True))]
+    tasks = [("step", lambda: block(None, True)), ("idle interval 1", lambda: block(1, True, idle=True))]
     for route, fast in ROUTES.items():
         tasks += [(f"{route} interval {i}", lambda i=i, fast=fast: block(i, fast)) for i in INTERVALS]
         tasks += [(f"{route} call", lambda fast=fast: calls(fast))]
@@ -123,6 +138,7 @@ def main(argv=None):
         writer.writerows(rows)
     load_after = os.getloadavg()
     fast_1 = next(r for r in rows if r["route"] == "fast" and r["interval"] == 1)
+    idle = median["idle interval 1"] / step - 1
     lines = [
         "# The cost of StressReporter against a step",
         "",
@@ -139,7 +155,10 @@ def main(argv=None):
         f"{median['fast call'] * 1e3:.3f} ms CPU = {100 * median['fast call'] / step:.1f} % of a step "
         f"(wall {wall['fast call'] * 1e3:.3f} ms); numpy route (`fast=False`, the route before; `getState` of the positions + "
         f"`pressure_tensor`) {median['numpy call'] * 1e3:.3f} ms CPU = {median['numpy call'] / step:.1f} steps "
-        f"(wall {wall['numpy call'] * 1e3:.3f} ms).",
+        f"(wall {wall['numpy call'] * 1e3:.3f} ms). A reporter that does nothing, at interval 1: "
+        f"{median['idle interval 1'] * 1e3:.3f} ms CPU per step, {100 * idle:.1f} % over a step (OpenMM's `Simulation.step` "
+        f"stopping for a report every step, whatever the reporter does). Blocks of {args.fast_steps} steps without a "
+        f"reporter, with the fast route and with the idle one; {args.steps} x interval (at most 1000) with the numpy route.",
         "",
         "| route | interval | CPU ms/step with the reporter | overhead per step (measured) | call / (interval x step) | wall ms/step |",
         "|---|---|---|---|---|---|",
@@ -152,7 +171,8 @@ def main(argv=None):
         "",
         f"Goal (issue 22): <= {100 * args.threshold:g} % of a step at interval 1. The fast route "
         f"{'meets' if met else 'does not meet'} it: {100 * fast_1['overhead_per_step']:.1f} % measured at interval 1 "
-        f"(its call alone: {100 * fast_1['call_per_step_predicted']:.1f} %). The numpy route: "
+        f"(its call alone: {100 * fast_1['call_per_step_predicted']:.1f} %; beyond the idle reporter's "
+        f"{100 * idle:.1f} %: {100 * (fast_1['overhead_per_step'] - idle):.1f} %). The numpy route: "
         f"{100 * rows[len(INTERVALS)]['overhead_per_step']:.0f} % at interval 1.",
     ]
     (args.out / "stress_cost.md").write_text("\n".join(lines) + "\n")
