@@ -125,12 +125,18 @@ def main(argv=None):
     median = {k: float(np.median(v)) for k, v in samples.items()}
     wall = {k: float(np.median(v)) for k, v in walls.items()}
     step = median["step"]
+    def paired(key):
+        """Overhead per step against the same repeat's block without a reporter: median and quartiles over repeats."""
+        ratios = np.array(samples[key]) / np.array(samples["step"]) - 1
+        return float(np.median(ratios)), float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))
+
     rows = []
     for route in ROUTES:
         for i in INTERVALS:
             key = f"{route} interval {i}"
+            overhead, low, high = paired(key)
             rows.append({"route": route, "interval": i, "cpu_ms_per_step": median[key] * 1e3,
-                         "overhead_per_step": median[key] / step - 1,
+                         "overhead_per_step": overhead, "overhead_q25": low, "overhead_q75": high,
                          "call_per_step_predicted": median[f"{route} call"] / i / step, "wall_ms_per_step": wall[key] * 1e3})
     with open(args.out / "stress_cost.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
@@ -138,7 +144,7 @@ def main(argv=None):
         writer.writerows(rows)
     load_after = os.getloadavg()
     fast_1 = next(r for r in rows if r["route"] == "fast" and r["interval"] == 1)
-    idle = median["idle interval 1"] / step - 1
+    idle, idle_low, idle_high = paired("idle interval 1")
     lines = [
         "# The cost of StressReporter against a step",
         "",
@@ -148,7 +154,8 @@ def main(argv=None):
         "",
         f"Table 1 HDPE melt (Nm = 32, kt_rm = 1), N = {args.particles}, Nc = {args.nc:g}, NVT, dt = 0.1 dt_crit, numba backend, "
         f"OpenMM CPU platform with 1 thread. Medians over {args.repeats} interleaved repeats of CPU time of this process "
-        f"(`time.process_time`).",
+        f"(`time.process_time`); an overhead is each repeat's block against the same repeat's block without a reporter, "
+        f"median and quartiles over the repeats.",
         "",
         f"A step without a reporter: {step * 1e3:.3f} ms CPU (wall {wall['step'] * 1e3:.3f} ms). One report call: "
         f"fast route (`fast=True`, the numba passes' virials; `getState` without positions) "
@@ -156,23 +163,27 @@ def main(argv=None):
         f"(wall {wall['fast call'] * 1e3:.3f} ms); numpy route (`fast=False`, the route before; `getState` of the positions + "
         f"`pressure_tensor`) {median['numpy call'] * 1e3:.3f} ms CPU = {median['numpy call'] / step:.1f} steps "
         f"(wall {wall['numpy call'] * 1e3:.3f} ms). A reporter that does nothing, at interval 1: "
-        f"{median['idle interval 1'] * 1e3:.3f} ms CPU per step, {100 * idle:.1f} % over a step (OpenMM's `Simulation.step` "
+        f"{median['idle interval 1'] * 1e3:.3f} ms CPU per step, {100 * idle:.1f} % over a step "
+        f"(quartiles {100 * idle_low:.1f} to {100 * idle_high:.1f} %; OpenMM's `Simulation.step` "
         f"stopping for a report every step, whatever the reporter does). Blocks of {args.fast_steps} steps without a "
         f"reporter, with the fast route and with the idle one; {args.steps} x interval (at most 1000) with the numpy route.",
         "",
-        "| route | interval | CPU ms/step with the reporter | overhead per step (measured) | call / (interval x step) | wall ms/step |",
-        "|---|---|---|---|---|---|",
+        "| route | interval | CPU ms/step with the reporter | overhead per step (measured) | its quartiles | "
+        "call / (interval x step) | wall ms/step |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['route']} | {r['interval']} | {r['cpu_ms_per_step']:.3f} | {100 * r['overhead_per_step']:.1f} % | "
+                     f"{100 * r['overhead_q25']:.1f} to {100 * r['overhead_q75']:.1f} % | "
                      f"{100 * r['call_per_step_predicted']:.1f} % | {r['wall_ms_per_step']:.3f} |")
-    met = fast_1["overhead_per_step"] <= args.threshold
+    met = fast_1["overhead_per_step"] <= args.threshold and fast_1["call_per_step_predicted"] <= args.threshold
     lines += [
         "",
         f"Goal (issue 22): <= {100 * args.threshold:g} % of a step at interval 1. The fast route "
-        f"{'meets' if met else 'does not meet'} it: {100 * fast_1['overhead_per_step']:.1f} % measured at interval 1 "
-        f"(its call alone: {100 * fast_1['call_per_step_predicted']:.1f} %; beyond the idle reporter's "
-        f"{100 * idle:.1f} %: {100 * (fast_1['overhead_per_step'] - idle):.1f} %). The numpy route: "
+        f"{'meets' if met else 'does not meet'} it: its call alone costs {100 * fast_1['call_per_step_predicted']:.1f} % "
+        f"of a step, and the blocks at interval 1 measure {100 * fast_1['overhead_per_step']:.1f} % "
+        f"(quartiles {100 * fast_1['overhead_q25']:.1f} to {100 * fast_1['overhead_q75']:.1f} %, the load's noise; "
+        f"the idle reporter: {100 * idle:.1f} %). The numpy route: "
         f"{100 * rows[len(INTERVALS)]['overhead_per_step']:.0f} % at interval 1.",
     ]
     (args.out / "stress_cost.md").write_text("\n".join(lines) + "\n")
