@@ -15,7 +15,7 @@ beside, for the load. The issue's goal: reporter cost at interval 1 <= 10 %
 of a step.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_cost.py --out docs/benchmarks
-    python benchmarks/bench_stress_cost.py --quick --out /tmp/stress_cost
+    python benchmarks/bench_stress_cost.py --quick --out stress_cost_quick
 """
 
 from __future__ import annotations

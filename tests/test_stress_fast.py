@@ -146,12 +146,12 @@ def test_the_fast_route_follows_a_checkpoint_and_a_reinitialised_context(tmp_pat
     np.testing.assert_array_equal(rows[0], [5, 7])  # steps 5 and 7 of the resumed run, not of the one it replaced
     assert stress.samples["numba"] == 2
     _assert_rows_are_the_numpy_tensor(simulation, keep, rows)
-    simulation.context.reinitialize(preserveState=True)  # a new Context: new pickled copies of the computations
+    simulation.context.reinitialize(preserveState=True)  # a new ContextImpl, the same System
     keep, stress, rows = _run(simulation, tmp_path / "d.csv", 2, 4)
     assert stress.samples["numba"] == 2
     _assert_rows_are_the_numpy_tensor(simulation, keep, rows)
     for token in build_of(simulation).live_tokens.values():
-        assert len(live.copies(token)) == 1  # the old Context's copies went with it
+        assert len(live.copies(token)) == 1  # OpenMM 8.6 makes no copy here: every Context calls the System's object
 
 
 def test_the_numpy_route_where_no_live_virial_serves(tmp_path):

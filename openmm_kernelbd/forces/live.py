@@ -1,9 +1,10 @@
 """The live copies of the numba computations: the objects a Context actually calls, found by a token.
 
-OpenMM pickles a ``PythonForce``'s computation into every Context made from
-the System, so the object the builder made never runs; the Context runs its
-own copy. To read what a pass found during a step (its ``last_virial``, the
-positions and box it saw) a reporter needs that copy. Every
+The object that ran a Context's force evaluation need not be the one the
+builder made: a ``PythonForce`` keeps its computation as a pickle too, and a
+copied System (or another OpenMM version) runs an unpickled copy. To read
+what a pass found during a step (its ``last_virial``, the positions and box
+it saw) a reporter needs the object that ran. Every
 ``cell_pass.CellPairPass`` carries a token (a uuid) that its pickles keep, so
 all copies of one built force share it; each time OpenMM calls a copy it
 registers itself here, weakly, under that token, stamped with a process-wide
