@@ -32,16 +32,20 @@ EVERY_TERM = dict(chi=1.2, square_gradient=40.0 * KAPPA_UNIT, wall=FlatWall(affi
 
 
 class PositionsEveryStep:
-    """Records the positions of every step (no energy asked for: it makes the Context evaluate nothing)."""
+    """Records the positions and box of every step (no energy asked for: it makes the Context evaluate nothing)."""
 
     def __init__(self):
-        self.positions = {}
+        self.positions, self.boxes = {}, {}
 
     def describeNextReport(self, simulation):
         return {"steps": 1, "periodic": False, "include": ["positions"]}
 
     def report(self, simulation, state):
+        self.record(state)
+
+    def record(self, state):
         self.positions[state.getStepCount()] = state.getPositions(asNumpy=True).value_in_unit(u.nanometer).copy()
+        self.boxes[state.getStepCount()] = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
 
 
 class EnergyEvery:
@@ -72,9 +76,7 @@ def _simulation(terms=EVERY_TERM, backend="numba", seed=3, integrator="euler", p
 def _run(simulation, path, interval, steps, *extra):
     keep, stress = PositionsEveryStep(), StressReporter(path, interval)
     simulation.reporters[:] = [keep, *extra, stress]
-    # reporters see the steps after this one only; the first row may be this one
-    keep.positions[simulation.currentStep] = simulation.context.getState(getPositions=True).getPositions(
-        asNumpy=True).value_in_unit(u.nanometer).copy()
+    keep.record(simulation.context.getState(getPositions=True))  # reporters see the later steps only; a row may be this one
     simulation.step(steps)
     stress.close()
     return keep, stress, read_stress(path)
@@ -226,3 +228,26 @@ def test_a_second_context_of_the_same_system_does_not_leak_into_the_rows(tmp_pat
     np.testing.assert_array_equal(rows[0], [0, 1, 2, 3])
     assert stress.samples["numba"] == 4
     _assert_rows_are_the_numpy_tensor(simulation, keep, rows)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "leimkuhler-matthews"])
+def test_under_a_barostat_each_row_is_the_configuration_the_move_started_from(tmp_path, integrator):
+    """NPT: the barostat moves at the start of a step, before the force evaluation, so a fast row of step s - 1 is the
+    state of step s - 1 scaled into the box of step s (single particles: x b_s/b_{s-1}), not the state a reporter saw."""
+    scene = hdpe_melt()
+    model = KernelBDModel(scene.fluid, n_neighbors=32)
+    probe = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=0.1 * critical_timestep(model, probe), friction=scene.friction,
+                                pressure=1 * u.atmosphere, barostat_interval=1, integrator=integrator)
+    simulation = model.create_simulation(N, dynamics, platform="Reference", backend="numba", seed=2)
+    keep, stress, rows = _run(simulation, tmp_path / "s.csv", 1, 20)
+    assert stress.samples == {"numba": 20, "numpy": 0}
+    build = build_of(simulation)
+    moved = 0
+    for step, row in zip(rows[0], rows[2]):
+        before, after = keep.boxes[step], keep.boxes[step + 1]
+        moved += not np.array_equal(before, after)
+        full = pressure_tensor(build, keep.positions[step] * (after / before), after)
+        reference = full[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+        assert np.max(np.abs(row - reference)) <= ROUTES_RTOL * np.max(np.abs(reference)), step
+    assert moved >= 3  # the barostat moved the box during the run, so the scaling was tested

@@ -21,7 +21,11 @@ Context since (another reporter's ``getState(getEnergy=True)``, at the
 current positions). ``tensor(step)`` asks for the evaluation at one given
 step count; the passes keep their last two steps' evaluations, so a report
 at step s finds step s - 1 in both cases, and a reporter that asks for
-s - 1 every time keeps its samples evenly spaced.
+s - 1 every time keeps its samples evenly spaced. The last evaluation at a
+step count is the one the integrator moved from: under a MonteCarloBarostat
+the barostat's own evaluations (the trial box) come before it in the step,
+and the configuration is then the one after the barostat's move, in the new
+box (tests/test_stress_fast.py checks both ensembles).
 
 ``LiveVirial(build, platform)`` says why it cannot serve a System
 (``reason``, None when it can): an EoS force with no numba pass (the

@@ -10,7 +10,11 @@ which (``route``, ``samples``, ``reason``):
   virials at the positions that evaluation saw. The integrators evaluate the
   forces before they move, so a report at step s gives the state the last
   step started from: the row is labelled step s - 1 (and its time), every
-  row alike, so the samples stay ``interval`` steps apart;
+  row alike, so the samples stay ``interval`` steps apart. Under a
+  MonteCarloBarostat that is the state of step s - 1 after the barostat's
+  move of step s (OpenMM moves the box at the start of a step, before the
+  force evaluation): positions scaled into the new box, a state the Markov
+  chain passes through but no reporter sees;
 - ``"numpy"``: ``pressure.pressure_tensor`` recomputed from the current
   positions (row labelled s), where the fast route cannot serve the System
   (the customgb backend, the chi term's CustomNonbondedForce, a GPU
