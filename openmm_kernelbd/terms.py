@@ -9,7 +9,8 @@ is a ``Term``: an object that knows
 - what it adds to the stiffness behind ``stability.critical_timestep``
   (``stiffness_bound``) and, where it is exact for the homogeneous density
   modes, to ``stability.bias`` (``mode_stiffness``);
-- its part of the pressure tensor (``virial``);
+- its part of the pressure tensor (``virial``), and whether that is cheap
+  enough (no pair search) for a reporter to call at every step (``cheap_virial``);
 - whether and how it goes into a LAMMPS export (``lammps``);
 - what it does between steps and keeps in a checkpoint (``after_steps``,
   ``state``/``restore``), for terms with state of their own.
@@ -69,6 +70,9 @@ class Term:
     #: True when the term gives the melt structure at the kernel scale beyond an ideal
     #: gas's (bonds, walls): the guard's structure test is then off by default.
     structured: bool = False
+    #: True when ``virial`` needs no pair search (bonds, springs, a wall: O(N) numpy), so that
+    #: ``StressReporter``'s fast route may call it on every sample beside the numba passes' virials.
+    cheap_virial: bool = False
 
     def check(self, model) -> None:
         """Raise if the term does not fit the model (called by ``KernelBDModel``)."""
@@ -189,6 +193,9 @@ class Build:
     #: System force index -> the term that made it (None: the EoS force), filled by the builder;
     #: a force of the System not in it was added by hand
     force_terms: dict = field(default_factory=dict, compare=False)
+    #: System force index -> the token of its numba computation (``forces.live``), for the
+    #: forces that have one; filled by the builder
+    live_tokens: dict = field(default_factory=dict, compare=False)
 
     def term(self, kind):
         """The build's term of type ``kind``, or None."""

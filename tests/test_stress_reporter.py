@@ -12,6 +12,7 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep, stress_relaxation
+from openmm_kernelbd.forces import CW
 from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT
 from openmm_kernelbd.forces.wall import FlatWall
 from openmm_kernelbd.pressure import pressure_by_volume_scaling
@@ -56,17 +57,35 @@ def _stretch_difference(context, e):
     return -de / float(np.linalg.det(vectors))
 
 
-@pytest.mark.parametrize("backend", ["customgb", "numba"])
-def test_rows_are_the_pressure_tensor_of_every_term(tmp_path, backend):
+class _Positions:
+    """Keeps the positions of every step (asks for no energy, so it makes the Context evaluate nothing)."""
+
+    def __init__(self):
+        self.at = {}
+
+    def describeNextReport(self, simulation):
+        return {"steps": 1, "periodic": False, "include": ["positions"]}
+
+    def report(self, simulation, state):
+        self.at[state.getStepCount()] = state.getPositions(asNumpy=True)
+
+
+@pytest.mark.parametrize("backend, fast, route, first", [("customgb", True, "numpy", 5), ("numba", True, "numba", 4),
+                                                         ("numba", False, "numpy", 5)])
+def test_rows_are_the_pressure_tensor_of_every_term(tmp_path, backend, fast, route, first):
+    """Both routes: the numpy route's rows are the current step, the fast route's the step the last step started from."""
     model, simulation = _simulation(backend)
-    reporter = StressReporter(tmp_path / "stress.csv", 5)
-    simulation.reporters.append(reporter)
+    simulation.context.setParameter(CW, 0.97)  # the Context's Cw, not the model's, enters every route
+    reporter, positions = StressReporter(tmp_path / "stress.csv", 5, fast=fast), _Positions()
+    simulation.reporters += [positions, reporter]
     simulation.step(20)
     reporter.close()
+    assert reporter.route == route and reporter.samples[route] == 4
     steps, times, p = read_stress(tmp_path / "stress.csv")
-    np.testing.assert_array_equal(steps, [5, 10, 15, 20])
+    np.testing.assert_array_equal(steps, first + np.arange(4) * 5)
     np.testing.assert_allclose(times, steps * simulation.integrator.getStepSize().value_in_unit(u.picosecond))
-    last = p[-1]  # the state the Context is in now
+    last = p[-1]
+    simulation.context.setPositions(positions.at[steps[-1]])  # the labelled state
     trace = last[:3].mean()
     assert trace == pytest.approx(pressure_by_volume_scaling(simulation.context, model), rel=FD_TOLERANCE, abs=FD_TOLERANCE)
     stretch = _stretch_difference(simulation.context, FD_STEP)
@@ -115,7 +134,7 @@ def test_file_none_append_and_errors(tmp_path):
     second.close()
     lines = path.read_text().splitlines()
     assert lines[0] == ",".join(COLUMNS) and "kj_mol_nm3" in lines[0] and len(lines) == 5
-    assert [int(line.split(",")[0]) for line in lines[1:]] == [44, 48, 52, 56]
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [43, 47, 51, 55]  # the fast route: one step back
     # G(t) from the correlators fed on the fly equals G(t) of the file's series (one block each)
     both = StressReporter(tmp_path / "both.csv", 3)
     simulation.reporters[:] = [both]
@@ -151,5 +170,28 @@ def test_a_killed_run_resumes_its_rows(tmp_path):
     simulation.step(10)
     reporter.close()
     steps, _, p = read_stress(path)
-    np.testing.assert_array_equal(steps, [5, 10, 15, 20, 25, 30])
+    np.testing.assert_array_equal(steps, [4, 9, 14, 19, 24, 29])  # the fast route: one step back
     assert np.all(np.isfinite(p))
+
+
+def test_a_checkpoint_one_step_before_a_report_is_resumed_without_a_repeat(tmp_path):
+    """The fast route's row of step 9 is written at step 10: cut back to a checkpoint of step 9, it stays, and is not written twice."""
+    from openmm_kernelbd.running.checkpoint import resume, save_checkpoint
+
+    _, simulation = _simulation("numba", terms={})
+    path, checkpoint = tmp_path / "stress.csv", tmp_path / "state.chk"
+    reporter = StressReporter(path, 5)
+    simulation.reporters.append(reporter)
+    simulation.step(9)
+    save_checkpoint(simulation, checkpoint)
+    simulation.step(6)
+    reporter.close()
+    simulation.reporters[:] = []
+    assert resume(simulation, checkpoint, state_csv=path) == 9
+    reporter = StressReporter(path, 5, append=True)
+    simulation.reporters.append(reporter)
+    simulation.step(6)
+    reporter.close()
+    steps, _, _ = read_stress(path)
+    np.testing.assert_array_equal(steps, [4, 9, 14])
+    assert reporter.samples["numba"] == 1  # step 14; the repeat of step 9 was skipped
