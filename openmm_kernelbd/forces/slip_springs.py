@@ -28,8 +28,9 @@ below; in short:
   ``exp(-U/kT) prod_p (z exp(-F_p/kT))^n_p / n_p!``.
 
 The force is an ``openmm.PythonForce`` (every platform, both EoS backends)
-whose computation holds only a token; OpenMM pickles the computation into
-the Context, and the live copy finds the current (M, 2) pair array in the
+whose computation holds only a token; every copy of the computation (OpenMM
+8.6 calls the System's own object from its Contexts, but copies it when the
+System is copied or serialized) finds the current (M, 2) pair array in the
 module registry ``_LIVE`` by that token, so a hop never reinitialises the
 Context. Units: nm, ps, kJ/mol.
 """
@@ -305,7 +306,7 @@ class SpringComputation:
     def __init__(self, token: str, k: float):
         self.token, self.k = token, k
 
-    def __getstate__(self):  # OpenMM pickles the computation into the Context: the token finds the live pairs
+    def __getstate__(self):  # a copied System (deepcopy, XML) pickles the computation: the token finds the live pairs
         return {"token": self.token, "k": self.k}
 
     def __setstate__(self, state):
