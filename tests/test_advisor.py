@@ -152,3 +152,28 @@ def test_a_term_without_a_stiffness_bound_is_refused_by_name():
     scene = hdpe_melt(32, 1.0)
     with pytest.raises(TermNotSupported, match="advise cannot honour the model's unbounded test term"):
         advise(scene.fluid, scene.friction, Request(compressibility=0.35), CHART, terms=(Unbounded(),))
+
+
+def test_the_timestep_bias_note_compares_the_fluid_with_the_chart_scene():
+    """The note's numbers are sampling_bias of the fluid at the advised dt and of the chart scene at its measured dt."""
+    import re
+
+    from openmm_kernelbd.scenes import scene
+    from openmm_kernelbd.stability.bias import sampling_bias
+    from openmm_kernelbd.workflows.advisor import read_chart, timestep_bias_note
+
+    row = next(r for r in read_chart() if r["integrator"] == "euler" and r["nc"] == 64 and r["dt_fraction"] >= 0.3)
+    hdpe = scene(row["scene"])
+
+    def numbers(line):
+        return [float(x) for x in re.findall(r"([+-][0-9.e+-]+) %", line)]
+
+    same = numbers(timestep_bias_note(hdpe.fluid, hdpe.friction, row, row["dt_ps"] * u.picosecond)[0])
+    assert same[:2] == same[2:]  # the chart scene at its own step: the same prediction on both sides
+    water = scene("W100t")
+    dt = 0.5 * row["dt_ps"] * u.picosecond
+    line = timestep_bias_note(water.fluid, water.friction, row, dt)[0]
+    direct = sampling_bias(KernelBDModel(water.fluid, n_neighbors=row["nc"]),
+                           BrownianDynamics(timestep=dt, friction=water.friction, integrator=row["integrator"]), int(row["particles"]))
+    assert numbers(line)[:2] == pytest.approx([100 * direct.energy_error, 100 * direct.variance_error], rel=2e-3)
+    assert ("larger here" in line) == (abs(numbers(line)[1]) > abs(numbers(line)[3]))

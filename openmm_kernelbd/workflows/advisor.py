@@ -45,6 +45,7 @@ import openmm.unit as u
 from ..analysis import Estimate
 from ..eos import Helfand
 from ..model import SPINODAL_MARGIN, BrownianDynamics, KernelBDModel, spinodal_margin
+from ..stability.bias import sampling_bias
 from ..stability.estimate import critical_timestep
 from ..terms import require
 
@@ -250,7 +251,35 @@ def advise(fluid, friction, request: Request = Request(), chart: list[dict] | No
     estimate = critical_timestep(model, BrownianDynamics(timestep=1 * u.picosecond, friction=friction), terms=terms,
                                  bond_length=bond_length)
     return Advice(row["nc"], row["integrator"], row["dt_fraction"], row["dt_fraction"] * estimate, needs_cw, needs_c_zeta, row,
-                  tuple(chart_position(kt_r, rows)) + tuple(spinodal_note(fluid, row["nc"])), terms)
+                  tuple(chart_position(kt_r, rows)) + tuple(spinodal_note(fluid, row["nc"]))
+                  + tuple(timestep_bias_note(fluid, friction, row, row["dt_fraction"] * estimate)), terms)
+
+
+def timestep_bias_note(fluid, friction, row: dict, timestep) -> list[str]:
+    """The time-step part of the error for ``fluid`` at the advised step, next to the chart scene's at its measured step.
+
+    Both from ``stability.bias.sampling_bias`` (the linear-response prediction of Euler's or
+    LM's stationary bias, docs/theory.md section 13), for the plain fluid at the chart row's
+    Nc, integrator and particle number: the chart's accuracy holds the chart scene's time-step
+    bias, so where the fluid's predicted bias is larger, that part of its error is larger too.
+    """
+    from ..scenes import NAMES, scene
+
+    if any(key not in row for key in ("dt_ps", "particles")) or row.get("scene") not in NAMES:
+        return []  # a chart without the measured step, size or a named scene: nothing to compare with
+
+    def bias(f, zeta_friction, dt):
+        model = KernelBDModel(f, n_neighbors=row["nc"])
+        dynamics = BrownianDynamics(timestep=dt, friction=zeta_friction, integrator=row["integrator"])
+        return sampling_bias(model, dynamics, int(row["particles"]))
+
+    chart = scene(row["scene"])
+    yours, theirs = bias(fluid, friction, timestep), bias(chart.fluid, chart.friction, row["dt_ps"] * u.picosecond)
+    return [f"time-step bias predicted by bias.sampling_bias at this dt: energy {100 * yours.energy_error:+.3g} %, "
+            f"kernel-density variance {100 * yours.variance_error:+.3g} %; the chart scene {row['scene']} at its measured dt: "
+            f"{100 * theirs.energy_error:+.3g} % and {100 * theirs.variance_error:+.3g} %"
+            + ("" if abs(yours.variance_error) <= abs(theirs.variance_error) else
+               " (larger here: the chart's accuracy understates the time-step part of this fluid's error)")]
 
 
 def spinodal_note(fluid, n_neighbors: float) -> list[str]:
