@@ -142,7 +142,9 @@ def test_joint_calibration_meets_both_targets(tmp_path):
     first = report.history[0]
     assert abs(first.density.value / report.target_density - 1) > 10 * DENSITY_TOLERANCE
     assert abs(first.compressibility.value / report.target_compressibility - 1) > 5 * COMPRESSIBILITY_TOLERANCE
+    # converged: within the tolerances, or within 2 errors of a measurement too coarse for them (then said so)
     assert report.converged, report.lines()
+    assert report.resolved or "run more steps" in report.reason
     assert isinstance(new_model.fluid.eos, Helfand) and new_model.rc == model.rc and new_model.cw == report.cw
     assert new_dynamics == dynamics
     check = nvt_pressure_slope(new_model, dynamics, 300, STEPS, seed=101, platform_properties=properties)

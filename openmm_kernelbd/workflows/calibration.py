@@ -100,7 +100,10 @@ def calibrate(
     together until the measured n_sim is within ``DENSITY_TOLERANCE`` (0.1 %)
     of ``target_density`` (Quantity [mass/length^3]) and the measured
     kappa_sim within ``COMPRESSIBILITY_TOLERANCE`` (2 %) of
-    ``target_compressibility`` (Quantity [1/pressure]); by default the targets
+    ``target_compressibility`` (Quantity [1/pressure]), each or within
+    ``tolerance_sigma`` standard errors of its measurement where that is the
+    coarser (then ``report.resolved`` is False and the reason says to run
+    more steps); by default the targets
     are the original EoS's density and total compressibility at the
     dynamics' pressure. The new EoS is of the same kind, pinned to the target
     density at the pressure, with the total compressibility kappa_eos' that
@@ -129,7 +132,8 @@ def calibrate(
                                   target_compressibility=target_compressibility, max_iterations=max_iterations,
                                   restore_diffusion=restore_diffusion, seed=seed, platform=platform,
                                   platform_properties=platform_properties, progress=progress,
-                                  report_interval=report_interval, frame_interval=frame_interval)
+                                  report_interval=report_interval, frame_interval=frame_interval,
+                                  tolerance_sigma=tolerance_sigma)
     if target_density is not None or target_compressibility is not None:
         raise ValueError("target_density and target_compressibility are the joint calibration's: pass compressibility=True")
     system_options = dict(chain_length=chain_length, bond_length=bond_length, species=species)
@@ -194,6 +198,13 @@ def replace_dynamics(dynamics: BrownianDynamics, c_zeta: float) -> BrownianDynam
 # ----------------------------------------------------------------------------------------
 
 #: Stop when the measured n_sim is within this fraction of the target density (issue 13).
+def _within(limit: float, tolerance: float, sigmas: float) -> str:
+    if limit <= tolerance:
+        return f"within {tolerance:g}"
+    return (f"within {sigmas:g} standard errors of its measurement, {limit:.3g}: the {tolerance:g} tolerance is finer than "
+            "this run length resolves; run more steps to meet it")
+
+
 DENSITY_TOLERANCE = 1e-3
 #: Stop when the measured kappa_sim is within this fraction of the target compressibility.
 COMPRESSIBILITY_TOLERANCE = 0.02
@@ -246,6 +257,8 @@ class JointCalibrationReport:
     reason: str
     after: Measurement | None = field(default=None, repr=False)
     c_zeta: Estimate | None = None
+    #: Converged within the fixed tolerances themselves, not only within the last measurement's resolution.
+    resolved: bool = False
 
     @property
     def density_ratio(self) -> Estimate:
@@ -350,7 +363,7 @@ def measured_jacobian(points, prior=PRIOR_JACOBIAN) -> np.ndarray:
 
 def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_density, target_compressibility,
                        max_iterations, restore_diffusion, seed, platform, platform_properties, progress,
-                       report_interval, frame_interval):
+                       report_interval, frame_interval, tolerance_sigma):
     from .measure import nvt_pressure_slope
     from ..stability.estimate import critical_timestep
 
@@ -368,7 +381,7 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
 
     cw, kappa_parameter = model.cw, kappa_t
     history, raw = [], []
-    converged, reason = False, f"{max_iterations} measurements did not reach the targets"
+    converged, resolved, reason = False, False, f"{max_iterations} measurements did not reach the targets"
     for iteration in range(max_iterations):
         candidate = build(cw, kappa_parameter)
         dt_ratio = dynamics.dt / critical_timestep(candidate, dynamics).value_in_unit(u.picosecond)
@@ -384,9 +397,17 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
         calibrated_model = candidate
         density_error = point.density.value / n_t - 1.0
         kappa_error = point.compressibility.value / kappa_t - 1.0
-        if abs(density_error) <= DENSITY_TOLERANCE and abs(kappa_error) <= COMPRESSIBILITY_TOLERANCE:
-            converged, reason = True, (f"measured n_sim/n_t - 1 = {density_error:+.2e} (within {DENSITY_TOLERANCE:g}) and "
-                                       f"kappa_sim/kappa_t - 1 = {kappa_error:+.3f} (within {COMPRESSIBILITY_TOLERANCE:g})")
+        # a tolerance finer than the measurement resolves would make stopping a coin flip: each
+        # target is met within its tolerance or, where the measurement is coarser, within
+        # tolerance_sigma of its own error, and the reason says which (and to run longer)
+        density_limit = max(DENSITY_TOLERANCE, tolerance_sigma * point.density.error / n_t)
+        kappa_limit = max(COMPRESSIBILITY_TOLERANCE, tolerance_sigma * point.compressibility.error / kappa_t)
+        if abs(density_error) <= density_limit and abs(kappa_error) <= kappa_limit:
+            converged = True
+            resolved = abs(density_error) <= DENSITY_TOLERANCE and abs(kappa_error) <= COMPRESSIBILITY_TOLERANCE
+            reason = (f"measured n_sim/n_t - 1 = {density_error:+.2e} ({_within(density_limit, DENSITY_TOLERANCE, tolerance_sigma)}) "
+                      f"and kappa_sim/kappa_t - 1 = {kappa_error:+.3f} "
+                      f"({_within(kappa_limit, COMPRESSIBILITY_TOLERANCE, tolerance_sigma)})")
             break
         response = measured_jacobian(raw)[1, 1]
         if len(raw) >= 2 and abs(math.log(raw[-1][1] / raw[-2][1])) >= MIN_PROBE and response < MIN_COMPRESSIBILITY_RESPONSE:
@@ -405,5 +426,6 @@ def _calibrate_jointly(model, dynamics, n_particles, steps, out, *, target_densi
         if after.diffusion is not None:
             c_zeta = after.diffusion_ratio
             calibrated = replace_dynamics(dynamics, c_zeta.value)
-    report = JointCalibrationReport(calibrated_model.cw, calibrated_model.fluid.eos, n_t, kappa_t, history, converged, reason, after, c_zeta)
+    report = JointCalibrationReport(calibrated_model.cw, calibrated_model.fluid.eos, n_t, kappa_t, history, converged, reason, after, c_zeta,
+                                    resolved)
     return calibrated_model, calibrated, report
