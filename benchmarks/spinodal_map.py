@@ -317,7 +317,7 @@ def write_md(cells, out, command):
 
 
 def _margin_for_map(cell):
-    """The margin that model.SPINODAL_MAP holds for a cell, as a number (see ``map_row``)."""
+    """The margin that spinodal.SPINODAL_MAP holds for a cell, as a number (see ``map_row``)."""
     return float(map_row(cell).strip("()").split(", ")[2])
 
 
@@ -326,13 +326,13 @@ def draw(cells, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from openmm_kernelbd.model import SPINODAL_MARGIN, spinodal_margin
+    from openmm_kernelbd.spinodal import SPINODAL_MARGIN, spinodal_margin
 
     fig, ax = plt.subplots(figsize=(7.4, 4.4))
     kts = sorted({c["kt_r"] for c in cells})
     ncs = sorted({c["nc"] for c in cells})
     if len(kts) > 1 and len(ncs) > 1:
-        # the region where the builder warns: model.spinodal_margin (bilinear in log kt_r, log Nc) on a fine grid
+        # the region where the builder warns: spinodal.spinodal_margin (bilinear in log kt_r, log Nc) on a fine grid
         k, n = np.meshgrid(np.geomspace(kts[0], kts[-1], 200), np.geomspace(ncs[0], ncs[-1], 100))
         z = np.vectorize(lambda a, b: spinodal_margin(a, b)[0])(k, n)
         ax.contourf(k, n, z, levels=[0, SPINODAL_MARGIN], colors=["tab:red"], alpha=0.15)
@@ -390,13 +390,13 @@ def main(argv=None):
     write_md(cells, args.out, command)
     # the map is the N = MAP_PARTICLES cells; other N are the box-size check beside it
     draw([c for c in cells if in_map(c)], args.out / "spinodal_map.png")
-    print("SPINODAL_MAP rows for openmm_kernelbd/model.py:")
+    print("SPINODAL_MAP rows for openmm_kernelbd/spinodal.py:")
     for c in sorted((c for c in cells if in_map(c)), key=lambda c: (c["kt_r"], c["nc"])):
         print(f"    {map_row(c)},")
 
 
 def map_row(cell) -> str:
-    """The cell as a row of model.SPINODAL_MAP: (kt_r, Nc, margin, P_s/(n_ref kT), lower_bound), 4 digits.
+    """The cell as a row of spinodal.SPINODAL_MAP: (kt_r, Nc, margin, P_s/(n_ref kT), lower_bound), 4 digits.
 
     A cell whose P(n) still fell at the lowest density scanned gives the distance from its root to
     that density, a lower bound, and the lowest pressure reached.

@@ -11,7 +11,8 @@ from .eos import EquationOfState, Helfand, SanchezLacombe
 from .fluid import Fluid
 from .forces.slip_springs import SlipSpringReporter, SlipSprings, slip_spring_pairs
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
-from .model import BrownianDynamics, KernelBDModel, SpinodalWarning, initial_positions
+from .model import BrownianDynamics, KernelBDModel, initial_positions
+from .spinodal import SpinodalWarning
 from .reduced import ReducedUnits
 from .running.runner import run
 from .running.stress import StressReporter

@@ -11,7 +11,7 @@ import openmm.unit as unit
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, SpinodalWarning, scene
-from openmm_kernelbd.model import SPINODAL_MAP, SPINODAL_MARGIN, spinodal_margin
+from openmm_kernelbd.spinodal import SPINODAL_MAP, SPINODAL_MARGIN, spinodal_margin
 from openmm_kernelbd.scenes import hdpe_melt
 
 ROOT = Path(__file__).resolve().parents[1]

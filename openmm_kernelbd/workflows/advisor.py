@@ -44,7 +44,8 @@ import openmm.unit as u
 
 from ..analysis import Estimate
 from ..eos import Helfand
-from ..model import SPINODAL_MARGIN, BrownianDynamics, KernelBDModel, spinodal_margin
+from ..model import BrownianDynamics, KernelBDModel
+from ..spinodal import SPINODAL_MARGIN, spinodal_margin
 from ..stability.bias import sampling_bias
 from ..stability.estimate import critical_timestep
 from ..terms import require
@@ -284,7 +285,7 @@ def timestep_bias_note(fluid, friction, row: dict, timestep) -> list[str]:
 
 def spinodal_note(fluid, n_neighbors: float) -> list[str]:
     """What a user should know when the fluid's 1 atm state lies near the kernel fluid's cavitation
-    spinodal (``model.SpinodalWarning``, docs/pressure_curvature/spinodal_map.md); no line elsewhere."""
+    spinodal (``spinodal.SpinodalWarning``, docs/pressure_curvature/spinodal_map.md); no line elsewhere."""
     if not isinstance(fluid.eos, Helfand):  # the map holds Helfand fluids only
         return []
     margin, _, _ = spinodal_margin(fluid.reduced_compressibility, n_neighbors)
