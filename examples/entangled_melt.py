@@ -21,7 +21,7 @@ run ends, so a killed campaign keeps what it finished (rerun with the same
 options to do the rest). Then results.md, gt.png, g1.png and d_of_m.png::
 
     NUMBA_NUM_THREADS=1 python examples/entangled_melt.py --out docs/rheology/entangled
-    python examples/entangled_melt.py --quick --out /tmp/entangled     # a smoke run of seconds
+    python examples/entangled_melt.py --quick --out entangled_quick   # a smoke run of seconds
 """
 
 from __future__ import annotations
