@@ -489,6 +489,8 @@ def write_markdown(path, args, results, summary, scene):
               "4524, 2017) are not in this repository and were not found by its literature search: not compared. "
               "Absolute D and eta_0 are not compared either: they scale with the scene's monomer friction, which the paper "
               "sets for its own purpose (Table 1), not from these measurements."]
+    lines += ["", "Beside this folder's runs, the same example wrote `without/` (`--no-slip-springs`: the same melt and "
+              "time step without them) and `twice_the_springs/` (`--entanglement-mass 414`), each with its own results.md."]
     lines += ["", "![G(t), G', G''](gt.png)", "", "![g1 and its local slope](g1.png)", "", "![D, tau_d, eta_0 against M](d_of_m.png)", ""]
     path.write_text("\n".join(lines) + "\n")
 
