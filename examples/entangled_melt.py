@@ -120,17 +120,6 @@ def end_to_end_correlation(ree, max_lag):
     return c / np.mean(np.sum(ree**2, axis=2), axis=0)
 
 
-def rouse_end_to_end_correlation(t, nb, b, zeta, kT):
-    """Exact discrete Rouse <R(t).R(0)>/<R^2>: odd modes, R = -4 sum_(p odd) X_p cos(p pi/(2N)) sin... weights from the mode sum."""
-    p = np.arange(1, nb)
-    # R = x_N - x_1 = 2 sum_p X_p [cos(p pi (N - 1/2)/N) - cos(p pi/(2N))]: only odd p contribute
-    weight = (2.0 * (np.cos(p * math.pi * (nb - 0.5) / nb) - np.cos(p * math.pi / (2 * nb)))) ** 2
-    amp = weight * rouse.mode_amplitude_squared(p, nb, b)
-    tau = rouse.relaxation_time(p, nb, b, zeta, kT)
-    t = np.asarray(t, dtype=float)
-    return np.sum(amp * np.exp(-t[..., None] / tau), axis=-1) / np.sum(amp)
-
-
 def simulate(scene, nb, args):
     """One NVT run of ``args.beads // nb`` chains of ``nb``; returns the stored frames and the stress correlators."""
     b, probe = scene.bond_length, scene.dynamics
@@ -193,7 +182,7 @@ def analyse(scene, nb, args, info, middle, ends, com, springs, correlators):
     cut = below[0] if len(below) else n_lags
     tau_groups = [np.trapezoid(cee[:cut, g].mean(axis=1), lags[:cut]) for g in groups]
     tau_d = Estimate(float(np.mean(tau_groups)), float(np.std(tau_groups, ddof=1) / math.sqrt(len(groups))))
-    rouse_tau_d = float(np.trapezoid(rouse_end_to_end_correlation(lags[:cut], nb, b, zeta, kT), lags[:cut]))
+    rouse_tau_d = float(np.trapezoid(rouse.end_to_end_correlation(lags[:cut], nb, b, zeta, kT), lags[:cut]))
     reached = bool(len(below))
     g_t = stress_relaxation(correlators, args.stress_interval * info["dt_ps"] * unit.picosecond,
                             info["volume_nm3"] * unit.nanometer**3, scene.model.fluid.temperature,
@@ -205,31 +194,20 @@ def analyse(scene, nb, args, info, middle, ends, com, springs, correlators):
     rouse_eta = chains * kT / info["volume_nm3"] * float(np.sum(tau_p / 2))
     omega = np.geomspace(0.3 / t_max.value_in_unit(unit.picosecond), 1.0 / (args.stress_interval * info["dt_ps"]), 16)
     storage, loss, storage_err, loss_err = g_t.storage_loss(omega / unit.picosecond, t_max=t_max)
-    middle_rouse = rouse_middle_msd(lags, nb, b, zeta, kT)
+    middle_rouse = rouse.bead_msd(lags, nb // 2 + 1, nb, b, zeta, kT)  # the stored bead, index nb // 2
     return {
         "chain_length": nb, "molar_mass": nb * scene.model.fluid.mass, **info, "frame_ps": frame_ps,
         "springs_per_chain": analysis.block_average(springs / chains) if springs.any() else Estimate(0.0, 0.0),
         "target_springs_per_chain": 0.5 * nb * scene.model.fluid.mass / scene.slip_springs.entanglement_mass,
         "lags_ps": lags, "g1": g1, "g1_rouse": middle_rouse, "g3": g3,
         "d_cm_nm2_ps": d_cm, "d_rouse_nm2_ps": rouse.center_of_mass_diffusion(nb, zeta, kT),
-        "ree_corr": (cee_mean, cee_err), "ree_corr_rouse": rouse_end_to_end_correlation(lags, nb, b, zeta, kT),
+        "ree_corr": (cee_mean, cee_err), "ree_corr_rouse": rouse.end_to_end_correlation(lags, nb, b, zeta, kT),
         "tau_d_ps": tau_d, "tau_d_rouse_ps": rouse_tau_d, "tau_d_reached": reached,
         "g_times_ps": g_t.times, "G": g_t.G, "G_error": g_t.G_error,
         "G_rouse": chains * kT / info["volume_nm3"] * np.sum(np.exp(-2 * g_t.times[:, None] / tau_p), axis=1),
         "viscosity_kj_mol_nm3_ps": eta, "rouse_viscosity_kj_mol_nm3_ps": rouse_eta, "t_max_ps": t_max.value_in_unit(unit.picosecond),
         "omega_per_ps": omega, "storage": storage, "loss": loss, "storage_error": storage_err, "loss_error": loss_err,
     }
-
-
-def rouse_middle_msd(t, nb, b, zeta, kT):
-    """The discrete Rouse chain's MSD of bead nb//2 (0-based): 6 D t + 4 sum_p <X_p^2> cos^2(p pi (n+1/2)/N) ... x 2."""
-    p = np.arange(1, nb)
-    n = nb // 2
-    weight = 4.0 * np.cos(p * math.pi * (n + 0.5) / nb) ** 2 * 2.0  # x_n = X_0 + 2 sum X_p cos(.), MSD of X_p: 2<X_p^2>(1-e)
-    amp = weight * rouse.mode_amplitude_squared(p, nb, b)
-    tau = rouse.relaxation_time(p, nb, b, zeta, kT)
-    t = np.asarray(t, dtype=float)
-    return 6 * rouse.center_of_mass_diffusion(nb, zeta, kT) * t + np.sum(amp * -np.expm1(-t[..., None] / tau), axis=-1)
 
 
 def power_law_fit(m, y, y_err):

@@ -1,4 +1,4 @@
-"""examples/entangled_melt.py: its Rouse references against an independent eigen-decomposition, its fits, and --quick."""
+"""The Rouse references of examples/entangled_melt.py (analysis.rouse) against an independent eigen-decomposition, its fits, and --quick."""
 
 import importlib
 import json
@@ -10,6 +10,7 @@ import numpy as np
 import openmm.unit as u
 import pytest
 
+from openmm_kernelbd.analysis import rouse
 from openmm_kernelbd.scenes import entangled_polyethylene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,7 +40,7 @@ def test_end_to_end_correlation_matches_the_eigenmodes(nb):
     t = np.array([0.0, 1e2, 1e3, 1e4, 1e5])
     expected = np.sum(weights * np.exp(-t[:, None] * rates), axis=1) / weights.sum()
     assert np.sum(weights) == pytest.approx((nb - 1) * B**2, rel=1e-12)  # <R^2> = (N - 1) b^2
-    np.testing.assert_allclose(example().rouse_end_to_end_correlation(t, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(rouse.end_to_end_correlation(t, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-14)
 
 
 @pytest.mark.parametrize("nb", [5, 10, 21])
@@ -49,7 +50,7 @@ def test_middle_bead_msd_matches_the_eigenmodes(nb):
     t = np.array([0.0, 1e2, 1e3, 1e4, 1e5])
     internal = np.sum(6.0 * KT * vectors[n] ** 2 / stiffness * -np.expm1(-t[:, None] * rates), axis=1)
     expected = 6.0 * KT / (nb * ZETA) * t + internal
-    np.testing.assert_allclose(example().rouse_middle_msd(t, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(rouse.bead_msd(t, n + 1, nb, B, ZETA, KT), expected, rtol=1e-10, atol=1e-12)
 
 
 def test_log_slope_and_power_law_fit_recover_exponents():

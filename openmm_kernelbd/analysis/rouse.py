@@ -74,6 +74,40 @@ def monomer_msd(t, chain_length: int, bond_length: float, friction: float, kT: f
     return 6.0 * center_of_mass_diffusion(chain_length, friction, kT) * t + internal
 
 
+def _mode_sum(t, weights, chain_length, bond_length, friction, kT, relaxed):
+    """sum_p weights_p <X_p^2> f(t/tau_p), f = 1 - exp(-x) (``relaxed``) or exp(-x), over p = 1 .. N-1."""
+    p = np.arange(1, chain_length)
+    amplitude = weights * mode_amplitude_squared(p, chain_length, bond_length)
+    x = np.asarray(t, dtype=float)[..., None] / relaxation_time(p, chain_length, bond_length, friction, kT)
+    return np.sum(amplitude * (-np.expm1(-x) if relaxed else np.exp(-x)), axis=-1)
+
+
+def bead_msd(t, bead: int, chain_length: int, bond_length: float, friction: float, kT: float):
+    """Mean-squared displacement of bead ``bead`` (1 .. N) [nm^2] at lag times t [ps].
+
+    ``6 D_cm t + 8 sum_p <X_p^2> cos^2(p pi (n - 1/2)/N) (1 - exp(-t/tau_p))``: the
+    same mode sum as :func:`monomer_msd`, for one bead instead of their average.
+    """
+    if not 1 <= bead <= chain_length:
+        raise ValueError(f"bead runs from 1 to chain_length = {chain_length}, got {bead}")
+    p = np.arange(1, chain_length)
+    weights = 8.0 * np.cos(p * math.pi * (bead - 0.5) / chain_length) ** 2
+    internal = _mode_sum(t, weights, chain_length, bond_length, friction, kT, relaxed=True)
+    return 6.0 * center_of_mass_diffusion(chain_length, friction, kT) * np.asarray(t, dtype=float) + internal
+
+
+def end_to_end_correlation(t, chain_length: int, bond_length: float, friction: float, kT: float):
+    """<R(t) . R(0)> / <R^2> of the end-to-end vector R = x_N - x_1 at lag times t [ps].
+
+    R = 2 sum_p X_p [cos(p pi (N - 1/2)/N) - cos(p pi/(2N))], so only odd p enter,
+    each decaying with its tau_p.
+    """
+    p = np.arange(1, chain_length)
+    weights = (2.0 * (np.cos(p * math.pi * (chain_length - 0.5) / chain_length) - np.cos(p * math.pi / (2 * chain_length)))) ** 2
+    decayed = _mode_sum(t, weights, chain_length, bond_length, friction, kT, relaxed=False)
+    return decayed / _mode_sum(0.0, weights, chain_length, bond_length, friction, kT, relaxed=False)
+
+
 def rouse_power_law(t, bond_length: float, friction: float, kT: float):
     """The continuous Rouse chain's inner regime, MSD = (12 kT b^2 t / (pi zeta))^(1/2) [nm^2]."""
     return np.sqrt(12.0 * kT * bond_length**2 * np.asarray(t, dtype=float) / (math.pi * friction))
