@@ -17,7 +17,6 @@ Rows go to scan.jsonl as they finish (a rerun skips them); scan.md is rewritten 
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import time
@@ -40,13 +39,11 @@ SETS = {  # name: (scene, Nc, densities over n_ref)
 SAMPLE, FRAME, MAX_INDEX = 10, 100, 7
 
 
-def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
-    scene = scenes.scene(scene_name)
-    model = KernelBDModel(scene.fluid, n_neighbors=nc)
-    probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
-    dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe), friction=scene.friction)
-    n_ref = model.fluid.reference_number_density
-    box = (n_particles / (ratio * n_ref)) ** (1 / 3)
+def sample_nvt(model, dynamics, n_particles, ratio, steps, seed, max_index=MAX_INDEX):
+    """One NVT run at n = ratio x n_ref from a uniform random start: (box edge [nm], P Estimate [kJ/mol/nm^3]
+    after the equilibration cut, the frames of the second half, and their S(k) up to Miller index ``max_index``:
+    k [1/nm], S per frame). P is sampled every SAMPLE steps, frames every FRAME."""
+    box = (n_particles / (ratio * model.fluid.reference_number_density)) ** (1 / 3)
     simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, seed=seed, positions="random",
                                          platform_properties={"Threads": "1"})
     pressures, frames = [], []
@@ -58,7 +55,16 @@ def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
     pressures = np.asarray(pressures)
     p = analysis.block_average(pressures[analysis.detect_equilibration(pressures):])
     frames = np.asarray(frames)
-    k, s = analysis.structure_factor(frames, np.full(3, box), MAX_INDEX)
+    k, s = analysis.structure_factor(frames, np.full(3, box), max_index)
+    return box, p, frames, k, s
+
+
+def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
+    scene = scenes.scene(scene_name)
+    model = KernelBDModel(scene.fluid, n_neighbors=nc)
+    probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe), friction=scene.friction)
+    box, p, frames, k, s = sample_nvt(model, dynamics, n_particles, ratio, steps, seed)
     s_mean = s.mean(axis=0)
     top = int(np.argmax(s_mean))
     traj = mdtraj.Trajectory(frames, mdtraj.Topology.from_openmm(model.create_topology(n_particles, box * unit.nanometer)),

@@ -30,17 +30,21 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import openmm.unit as unit
 
-from openmm_kernelbd import BrownianDynamics, KernelBDModel, SpinodalWarning, analysis, scenes, units
-from openmm_kernelbd.pressure import pressure_by_volume_scaling
+from openmm_kernelbd import BrownianDynamics, KernelBDModel, SpinodalWarning, scenes, units
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scripting import arguments_text, script_parser
 from openmm_kernelbd.stability import critical_timestep
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pressure_curve_scan import sample_nvt  # noqa: E402  (the same NVT sample as the scan of the bend)
 
 #: The scenes of the map: name -> a callable giving the Scene. Water (Table 2) and the Table 1
 #: melt at two kt_rm: kt_r = 6.4e-4, 3.1e-3, 6.4e-3, 3.1e-2 and 6.4e-2.
@@ -55,7 +59,7 @@ NEIGHBORS = (32, 64, 128)
 #: The particle number of the map's cells (runs at other N, ``--particles``, check the box size).
 MAP_PARTICLES = 1000
 MAP_SEED = 5
-SAMPLE, FRAME, MAX_INDEX = 10, 100, 2
+MAX_INDEX = 2  # S(k) only at the box's smallest k is used; P every 10 steps, frames every 100 (pressure_curve_scan)
 #: Runs on each side of the lowest pressure that the local quadratic goes through.
 FIT_SIDE = 2
 #: Lowest density scanned [n_ref] (``--floor``): a cell whose P(n) still falls there has no spinodal in range.
@@ -76,21 +80,10 @@ def one_run(scene_name, nc, ratio, n_particles, steps, fraction, seed):
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
     dynamics = BrownianDynamics(timestep=fraction * critical_timestep(model, probe), friction=scene.friction)
     n_ref = model.fluid.reference_number_density
-    box = (n_particles / (ratio * n_ref)) ** (1 / 3)
     cpu = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SpinodalWarning)  # this map is where that warning comes from
-        simulation = model.create_simulation(n_particles, dynamics, box_length=box * unit.nanometer, seed=seed, positions="random",
-                                             platform_properties={"Threads": "1"})
-    pressures, frames = [], []
-    for step in range(SAMPLE, steps + 1, SAMPLE):
-        simulation.step(SAMPLE)
-        pressures.append(pressure_by_volume_scaling(simulation.context, model, 1e-4))
-        if step > steps // 2 and step % FRAME == 0:
-            frames.append(simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer))
-    pressures = np.asarray(pressures)
-    p = analysis.block_average(pressures[analysis.detect_equilibration(pressures):])
-    k, s = analysis.structure_factor(np.asarray(frames), np.full(3, box), MAX_INDEX)
+        box, p, _, k, s = sample_nvt(model, dynamics, n_particles, ratio, steps, seed, max_index=MAX_INDEX)
     to_bar = units.as_pressure(1.0).value_in_unit(unit.bar)
     reduced = n_ref * model.fluid.kT  # kJ/mol/nm^3
     return dict(kind="run", scene=scene_name, kt_r=model.fluid.reduced_compressibility, nc=nc, n_over_nref=ratio,
