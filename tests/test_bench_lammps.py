@@ -6,31 +6,17 @@ runs only where the ``lammps`` extra is installed (scripts/test.sh does) or
 it never installs LAMMPS.
 """
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.scenes import hdpe_melt
-
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
-
-
-def _module():
-    sys.path.insert(0, str(BENCHMARKS))  # bench_lammps imports bench_force
-    try:
-        spec = importlib.util.spec_from_file_location("bench_lammps", BENCHMARKS / "bench_lammps.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(BENCHMARKS))
-    return module
+from scripts import load_script
 
 
-bench = _module()
+
+bench = load_script("benchmarks", "bench_lammps")
 LMP = bench.lmp_executable(create=False)
 
 

@@ -4,10 +4,7 @@ Runs LAMMPS in this process through its Python module, so it is skipped where
 the ``lammps`` extra (with the mpich wheel) is not installed.
 """
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import openmm.unit as unit
 import pytest
@@ -15,24 +12,13 @@ from scipy.special import gammaincc
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
 from openmm_kernelbd.scenes import hdpe_melt
+from scripts import load_script
 
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 N_PARTICLES, NC = 500, 32
 MEASURED_STEPS = 10  # single steps whose largest displacement the script takes (single_step_displacements)
 
 
-def _module():
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        spec = importlib.util.spec_from_file_location("bench_lammps_fair", BENCHMARKS / "bench_lammps_fair.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(BENCHMARKS))
-    return module
-
-
-bench = _module()
+bench = load_script("benchmarks", "bench_lammps_fair")
 try:
     LAMMPS = bench._load_lammps()
 except (ImportError, OSError):

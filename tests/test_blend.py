@@ -1,9 +1,6 @@
 """The blend-interface example: its pressure tensor (EoS + chi + springs) and its --quick run."""
 
 import csv
-import importlib
-import sys
-from pathlib import Path
 
 import numpy as np
 import openmm
@@ -13,16 +10,14 @@ import pytest
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.chains import random_walk_positions
 from test_force import helfand_case
+from scripts import load_script
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 # Central differences in ln L_a with relative step 1e-5, double precision (as tests/test_pressure.py).
 SCALING_RTOL = 1e-6
 
 
 def load(name):
-    if str(EXAMPLES) not in sys.path:
-        sys.path.insert(0, str(EXAMPLES))
-    return importlib.import_module(name)
+    return load_script("examples", name)
 
 
 def test_pressure_tensor_with_springs_and_chi_is_the_box_derivative_of_the_energy():

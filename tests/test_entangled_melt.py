@@ -1,10 +1,7 @@
 """The Rouse references of examples/entangled_melt.py (analysis.rouse) against an independent eigen-decomposition, its fits, and --quick."""
 
-import importlib
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import openmm.unit as u
@@ -12,15 +9,13 @@ import pytest
 
 from openmm_kernelbd.analysis import rouse
 from openmm_kernelbd.scenes import entangled_polyethylene
+from scripts import load_script
 
-ROOT = Path(__file__).resolve().parent.parent
 B, ZETA, KT = 2.3, 5.0e4, 3.74
 
 
 def example():
-    if str(ROOT / "examples") not in sys.path:
-        sys.path.insert(0, str(ROOT / "examples"))
-    return importlib.import_module("entangled_melt")
+    return load_script("examples", "entangled_melt")
 
 
 def rouse_eigenmodes(nb):

@@ -1,23 +1,16 @@
 """Each example's --quick mode runs and writes what it promises."""
 
 import csv
-import importlib
 import math
-import sys
 
 import numpy as np
 import pytest
-from pathlib import Path
+from scripts import load_script
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def load(name):
-    # Imported by name from examples/ on sys.path, so that scan worker
-    # processes (spawned, with the parent's sys.path) can unpickle its functions.
-    if str(EXAMPLES) not in sys.path:
-        sys.path.insert(0, str(EXAMPLES))
-    return importlib.import_module(name)
+    return load_script("examples", name)
 
 
 def test_hdpe_measurements_quick(tmp_path):
@@ -138,8 +131,7 @@ def test_chain_melt_quick(tmp_path):
 
 
 def test_bench_chains_quick(tmp_path):
-    sys.path.insert(0, str(EXAMPLES.parent / "benchmarks"))
-    rows = importlib.import_module("bench_chains").main(["--quick", "--output", str(tmp_path)])
+    rows = load_script("benchmarks", "bench_chains").main(["--quick", "--output", str(tmp_path)])
     assert [r[0] for r in rows] == ["numba", "customgb"] and all(r[1] > 0 and r[2] > 0 and r[6] > 0 for r in rows)
     assert "springs' share" in (tmp_path / "bench_chains.md").read_text()
 

@@ -1,20 +1,14 @@
 """The --quick modes of examples/rouse_stress_relaxation.py and benchmarks/bench_stress_cost.py run and write what they promise."""
 
-import importlib
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
+from scripts import load_script
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
-def load(folder, name):
-    if str(ROOT / folder) not in sys.path:
-        sys.path.insert(0, str(ROOT / folder))
-    return importlib.import_module(name)
+load = load_script
 
 
 def test_rouse_stress_relaxation_quick(tmp_path):
