@@ -6,16 +6,21 @@ times, interleaved in one process (``--repeats`` rounds, each variant ``k`` step
 per round, CPU time ``time.process_time``):
 
 * ``euler``: the model's Simulation with ``integrator="euler"`` (OpenMM's BrownianIntegrator);
-* ``leimkuhler-matthews``: the same with the package's LM CustomIntegrator;
+* ``leimkuhler-matthews``: the same with ``integrator="leimkuhler-matthews"``, which on
+  the CPU platform is a 0 K BrownianIntegrator plus LM's noise force (``integrators``);
+* ``LM CustomIntegrator``: the same System stepped by the package's LM CustomIntegrator
+  (what ``leimkuhler-matthews`` was on the CPU before the noise force; still the GPU route);
 * ``BrownianIntegrator, zero force`` and ``LM, zero force``: the two integrators
   alone on the same N particles (a ``CustomExternalForce("0")``), so that their
   difference is the CustomIntegrator's own per-DOF cost;
 * ``numpy: 3N Gaussians``: ``Generator.standard_normal`` into a kept (N, 3)
   array, what drawing LM's noise outside OpenMM would cost per step.
 
-The tax is LM/Euler; the bound is the zero-force difference: LM evaluates the
-force once per step like Euler, so whatever LM costs beyond Euler is its
-integrator's per-DOF expression evaluation, which the zero-force pair isolates.
+The tax is LM/Euler for each route. For the CustomIntegrator the bound is the
+zero-force difference: it evaluates the force once per step like Euler, so what
+it costs beyond Euler is its per-DOF expression evaluation, which the zero-force
+pair isolates. For the noise force it is the Gaussians' row plus one PythonForce
+round trip.
 Run with ``NUMBA_NUM_THREADS=1``::
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --out docs/benchmarks/lm_tax
@@ -36,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import openmm
+import openmm.app as app
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
@@ -90,11 +96,15 @@ def run_size(n_particles, nc, repeats, seconds, out=print):
     box = euler.topology.getPeriodicBoxVectors()[0][0].value_in_unit(unit.nanometer)
     integrator = euler.integrator
     settings = (integrator.getTemperature(), integrator.getFriction(), integrator.getStepSize())
+    custom = app.Simulation(euler.topology, euler.system, leimkuhler_matthews_integrator(*settings),
+                            openmm.Platform.getPlatformByName("CPU"), {"Threads": "1"})
+    custom.context.setPositions(euler.context.getState(getPositions=True).getPositions())
     zero_euler = zero_force_context(n_particles, euler_maruyama_integrator(*settings), box)
     zero_lm = zero_force_context(n_particles, leimkuhler_matthews_integrator(*settings), box)
     variants = {
         "euler": euler.step,
         "leimkuhler-matthews": lm.step,
+        "LM CustomIntegrator": custom.step,
         "BrownianIntegrator, zero force": zero_euler.getIntegrator().step,
         "LM, zero force": zero_lm.getIntegrator().step,
         "numpy: 3N Gaussians": _Gaussians(n_particles).step,
@@ -115,9 +125,13 @@ def run_size(n_particles, nc, repeats, seconds, out=print):
     load_after = os.getloadavg()[0]
     rows = []
     for name, s in samples.items():
+        # each round's time over that round's Euler time: a drift of the machine's speed cancels
+        per_round = sorted(a / e for a, e in zip(s, samples["euler"]))
+        quartiles = statistics.quantiles(per_round, n=4) if len(per_round) > 1 else per_round * 3
         rows.append({"N": n_particles, "Nc": nc, "variant": name, "cpu_ms_median": 1e3 * statistics.median(s),
                      "cpu_ms_min": 1e3 * min(s), "steps": steps[name] * repeats, "repeats": repeats,
-                     "load_before": load, "load_after": load_after})  # fmt: skip
+                     "per_round_ratio_median": statistics.median(per_round), "per_round_ratio_q1": quartiles[0],
+                     "per_round_ratio_q3": quartiles[2], "load_before": load, "load_after": load_after})  # fmt: skip
         out(f"N = {n_particles}: {name}: {rows[-1]['cpu_ms_median']:.3f} CPU ms/step (min {rows[-1]['cpu_ms_min']:.3f}), load {load:.1f}")
     return rows
 
@@ -132,22 +146,27 @@ def markdown(rows, command, machine) -> str:
         f"Machine: {machine}; 1-min load average before / after each size in the table.",
         "",
         "Table 1 HDPE melt (Nm = 32, kt_rm = 1), Nc = 128, NVT, dt = 0.1 dt_crit, OpenMM CPU platform, "
-        "`Threads` 1, one numba thread. CPU ms per step (`time.process_time`), the variants interleaved.",
+        "`Threads` 1, one numba thread. CPU ms per step (`time.process_time`), the variants interleaved; "
+        "'per round / Euler' is each round's time over the same round's Euler time, median [quartiles] over the rounds.",
         "",
-        "| N | variant | CPU ms/step, median | CPU ms/step, min | steps | load before / after |",
-        "|---|---|---|---|---|---|",
+        "| N | variant | CPU ms/step, median | CPU ms/step, min | per round / Euler | steps | load before / after |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['N']} | {r['variant']} | {r['cpu_ms_median']:.3f} | {r['cpu_ms_min']:.3f} | {r['steps']} | "
-                     f"{r['load_before']:.1f} / {r['load_after']:.1f} |")
+        lines.append(f"| {r['N']} | {r['variant']} | {r['cpu_ms_median']:.3f} | {r['cpu_ms_min']:.3f} | "
+                     f"{r['per_round_ratio_median']:.3f} [{r['per_round_ratio_q1']:.3f}, {r['per_round_ratio_q3']:.3f}] | "
+                     f"{r['steps']} | {r['load_before']:.1f} / {r['load_after']:.1f} |")
     lines += ["", "| N | LM / Euler (median) | LM / Euler (min) | LM - Euler, ms (median) | "
-              "zero-force LM - Brownian, ms (median) | numpy 3N Gaussians, ms (median) |", "|---|---|---|---|---|---|"]
+              "CustomIntegrator / Euler (median) | CustomIntegrator / Euler (min) | "
+              "zero-force CustomIntegrator - Brownian, ms (median) | numpy 3N Gaussians, ms (median) |",
+              "|---|---|---|---|---|---|---|---|"]
     for n in sorted({r["N"] for r in rows}):
-        e, m = get[(n, "euler")], get[(n, "leimkuhler-matthews")]
+        e, m, c = get[(n, "euler")], get[(n, "leimkuhler-matthews")], get[(n, "LM CustomIntegrator")]
         ze, zm = get[(n, "BrownianIntegrator, zero force")], get[(n, "LM, zero force")]
         g = get[(n, "numpy: 3N Gaussians")]
         lines.append(f"| {n} | {m['cpu_ms_median'] / e['cpu_ms_median']:.3f} | {m['cpu_ms_min'] / e['cpu_ms_min']:.3f} | "
-                     f"{m['cpu_ms_median'] - e['cpu_ms_median']:.3f} | {zm['cpu_ms_median'] - ze['cpu_ms_median']:.3f} | "
+                     f"{m['cpu_ms_median'] - e['cpu_ms_median']:.3f} | {c['cpu_ms_median'] / e['cpu_ms_median']:.3f} | "
+                     f"{c['cpu_ms_min'] / e['cpu_ms_min']:.3f} | {zm['cpu_ms_median'] - ze['cpu_ms_median']:.3f} | "
                      f"{g['cpu_ms_median']:.3f} |")
     return "\n".join(lines) + "\n"
 

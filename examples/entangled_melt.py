@@ -82,6 +82,8 @@ def parse(argv=None):
     parser.add_argument("--timestep-fraction", type=float, default=0.1, help="dt / dt_crit")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--entanglement-mass", type=float, help="SlipSprings(entanglement_mass=...) in g/mol (default: polyethylene's)")
+    parser.add_argument("--hop-barrier", type=float, default=0.0,
+                        help="A_0 in kT: hop_rate = exp(-A_0) kT/(zeta b^2) (default 0, the authors' choice)")
     parser.add_argument("--no-slip-springs", action="store_true", help="the same melt and time step without slip-springs")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="write the summary from the OUT/Nb*.json of the chain lengths, run nothing")
@@ -238,6 +240,11 @@ def main(argv=None):
     args.out.mkdir(parents=True, exist_ok=True)
     options = {} if args.entanglement_mass is None else {"entanglement_mass": args.entanglement_mass * unit.dalton}
     scene = entangled_polyethylene(**options)
+    if args.hop_barrier:
+        # slower hops, by a barrier A_0 above the baseline (theory-slip-springs.md section 5)
+        b = scene.bond_length.value_in_unit(unit.nanometer)
+        nu = math.exp(-args.hop_barrier) * scene.model.fluid.kT / (scene.dynamics.zeta * b**2)
+        scene = entangled_polyethylene(**options, hop_rate=nu / unit.picosecond)
     results = []
     for nb in args.chain_lengths:
         path = args.out / f"Nb{nb}.json"

@@ -32,10 +32,32 @@ two consecutive steps. What that buys and what it does not:
 
 Using one with the model: ``BrownianDynamics(..., integrator="leimkuhler-matthews")``;
 ``KernelBDModel.create_simulation`` builds the integrator the dynamics name.
+
+LM is built in one of two ways that make the same chain of positions in law:
+
+- ``leimkuhler_matthews_integrator``, a ``CustomIntegrator`` (GPU platforms,
+  where OpenMM compiles it into one kernel);
+- ``leimkuhler_matthews_by_noise_force`` (OpenMM's CPU and Reference
+  platforms): OpenMM's ``BrownianIntegrator`` at 0 K, whose step is the
+  noiseless ``x + dt/zeta F``, and LM's noise added as a force
+  ``(zeta/dt) sqrt(kT dt/(2 zeta)) (R_n + R_{n+1})`` by a ``PythonForce`` of
+  zero energy in its own force group, ``NOISE_FORCE_GROUP``. On the CPU, a
+  CustomIntegrator runs its per-DOF expressions through a generic evaluator,
+  which cost 1.23x Euler's step at N = 2000 (docs/benchmarks/lm_tax); drawing
+  the Gaussians in numpy costs a few per cent. R_k is a function of the seed and
+  the Context's step count k alone (``LeimkuhlerMatthewsNoise``), so every
+  evaluation at one step (a ``getState(getForces=True)`` between steps, a
+  barostat's trial box) gets the same noise, and a checkpoint, which keeps the
+  step count, resumes the same chain. What it changes for a reader of the
+  Context: ``getState(getForces=True)`` includes the noise unless it is asked
+  for the groups ``physical_force_groups(system)``, as the package's runner
+  and guard do, and the integrator's own temperature is 0 K (the barostat
+  keeps its own).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import openmm
 import openmm.unit as u
 
@@ -117,6 +139,106 @@ def leimkuhler_matthews_integrator(temperature, friction_gamma, timestep) -> ope
     integrator.addComputePerDof("x", "x + dt*v")
     integrator.addComputePerDof("R", "R_next")
     return integrator
+
+
+#: The force group of LM's noise force (``leimkuhler_matthews_by_noise_force``): OpenMM's last.
+NOISE_FORCE_GROUP = 31
+#: The noise force's name, by which a System is recognised as integrated by LM.
+NOISE_FORCE_NAME = "Leimkuhler-Matthews noise"
+#: Draws reserved per step in the noise's PCG64 stream (3N normals use about 3N; 2^40 is never reached).
+_STREAM_STRIDE = 1 << 40
+
+
+class LeimkuhlerMatthewsNoise:
+    """A ``PythonForce`` computation: energy 0 and the force ``s_i (R_k + R_{k+1})`` at step k.
+
+    ``s_i = sqrt(kT m_i gamma/(2 dt))`` (zero for a massless particle), so that
+    a 0 K ``BrownianIntegrator``'s step ``dt/(m gamma)`` times it is LM's noise
+    displacement ``sqrt(kT dt/(2 m gamma)) (R_k + R_{k+1})``. R_k, (N, 3)
+    standard Gaussians, is drawn from one PCG64 stream advanced to k x 2^40
+    (a function of the seed and k alone); the last few are kept, since each is
+    used in two steps.
+    """
+
+    def __init__(self, masses, temperature_k: float, gamma: float, dt: float, seed: int):
+        masses = np.asarray(masses, dtype=float)
+        self.scale = np.sqrt(units.R_KJ * temperature_k * masses * gamma / (2.0 * dt))[:, None]
+        self.seed = int(seed)
+        self._drawn = {}
+
+    def gaussians(self, k: int) -> np.ndarray:
+        if k not in self._drawn:
+            if not hasattr(self, "_bits"):  # made lazily: a pickled copy (a copied System) makes its own
+                self._bits = np.random.PCG64(self.seed)
+                self._start, self._generator = self._bits.state, np.random.Generator(self._bits)
+            self._bits.state = self._start
+            self._bits.advance(k * _STREAM_STRIDE)
+            self._drawn = {j: r for j, r in self._drawn.items() if k - 2 <= j <= k + 1}
+            self._drawn[k] = self._generator.standard_normal(self.scale.shape[:1] + (3,))
+        return self._drawn[k]
+
+    def __call__(self, state):
+        k = state.getStepCount()
+        if getattr(self, "_force_step", None) != k:  # a second evaluation at one step reuses the force
+            self._force = np.add(self.gaussians(k), self.gaussians(k + 1), out=getattr(self, "_force", None))
+            self._force *= self.scale
+            self._force_step = k
+        return 0.0, self._force  # OpenMM copies it
+
+    def __getstate__(self):
+        return {"scale": self.scale, "seed": self.seed, "_drawn": {}}
+
+
+def leimkuhler_matthews_by_noise_force(system: openmm.System, temperature, friction_gamma, timestep,
+                                       seed: int) -> openmm.BrownianIntegrator:
+    """LM as a 0 K ``BrownianIntegrator`` plus its noise as a force (module docstring).
+
+    Adds the ``PythonForce`` (``NOISE_FORCE_NAME``, group ``NOISE_FORCE_GROUP``)
+    to ``system`` and returns the integrator; ``seed`` (a positive int) sets the
+    noise. Parameters are otherwise those of ``euler_maruyama_integrator``.
+    """
+    kelvin, gamma, dt = _settings(temperature, friction_gamma, timestep)
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed > 0):
+        raise ValueError(f"seed must be a positive int, got {seed!r}")
+    if noise_force(system) is not None:
+        raise ValueError(f"the System already has a {NOISE_FORCE_NAME!r} force")
+    used = {system.getForce(i).getForceGroup() for i in range(system.getNumForces())}
+    if NOISE_FORCE_GROUP in used:
+        raise ValueError(f"force group {NOISE_FORCE_GROUP} is taken by one of the System's forces; "
+                         f"the {NOISE_FORCE_NAME} force needs it to itself")
+    masses = [system.getParticleMass(i).value_in_unit(u.dalton) for i in range(system.getNumParticles())]
+    force = openmm.PythonForce(LeimkuhlerMatthewsNoise(masses, kelvin, gamma, dt, seed))
+    force.setName(NOISE_FORCE_NAME)
+    force.setForceGroup(NOISE_FORCE_GROUP)
+    system.addForce(force)
+    integrator = openmm.BrownianIntegrator(0.0, gamma, dt)
+    integrator.setRandomNumberSeed(int(seed))  # draws nothing that matters at 0 K; fixed all the same
+    return integrator
+
+
+def noise_force(system: openmm.System):
+    """The System's LM noise force, or None."""
+    for force in system.getForces():
+        if force.getName() == NOISE_FORCE_NAME:
+            return force
+    return None
+
+
+def physical_force_groups(system: openmm.System) -> set:
+    """The force groups to read forces from: all but LM's noise force's, when the System has one."""
+    return set(range(32)) - ({NOISE_FORCE_GROUP} if noise_force(system) is not None else set())
+
+
+def integration_scheme(simulation) -> str:
+    """'euler' or 'leimkuhler-matthews': the scheme that ``simulation``'s integrator runs."""
+    integrator = simulation.integrator
+    if isinstance(integrator, openmm.BrownianIntegrator):
+        return "leimkuhler-matthews" if noise_force(simulation.system) is not None else "euler"
+    if isinstance(integrator, openmm.CustomIntegrator):
+        names = {integrator.getPerDofVariableName(i) for i in range(integrator.getNumPerDofVariables())}
+        if {"R", "R_next"} <= names:
+            return "leimkuhler-matthews"
+    raise ValueError(f"{type(integrator).__name__} is neither of this package's integrators ({', '.join(INTEGRATORS)})")
 
 
 _FACTORIES = {"euler": euler_maruyama_integrator, "leimkuhler-matthews": leimkuhler_matthews_integrator}

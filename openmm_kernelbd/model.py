@@ -23,7 +23,7 @@ from .eos import Helfand
 from .forces import live
 from .spinodal import warn_near_spinodal
 from .fluid import Fluid
-from .integrators import INTEGRATORS, make_integrator
+from .integrators import INTEGRATORS, leimkuhler_matthews_by_noise_force, make_integrator
 from .kernels import LUCY, PolynomialKernel, cutoff_from_neighbors, neighbors_from_cutoff
 from .reduced import ReducedUnits
 from .stability.estimate import warn_near_critical
@@ -67,6 +67,11 @@ class BrownianDynamics:
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(map(repr, INTEGRATORS))}")
 
+
+#: Platforms on which Leimkuhler-Matthews runs as a 0 K BrownianIntegrator plus its noise
+#: force (``integrators``): there a CustomIntegrator's per-DOF evaluator costs more than the
+#: numpy noise; a GPU compiles the CustomIntegrator and would pay the host round trip instead.
+NOISE_FORCE_PLATFORMS = ("CPU", "Reference")
 
 #: Residue names of the species labels 0 and 1 (``create_topology``).
 SPECIES_RESIDUES = ("A", "B")
@@ -418,8 +423,11 @@ class KernelBDModel:
             barostat.setRandomNumberSeed(seed)
             system.addForce(barostat)
         gamma = dynamics.zeta / self.fluid.mass  # OpenMM's friction is zeta/m
-        integrator = make_integrator(dynamics.integrator, self.fluid.kelvin, gamma, dynamics.dt)
-        integrator.setRandomNumberSeed(seed)
+        if dynamics.integrator == "leimkuhler-matthews" and platform in NOISE_FORCE_PLATFORMS:
+            integrator = leimkuhler_matthews_by_noise_force(system, self.fluid.kelvin, gamma, dynamics.dt, seed)
+        else:
+            integrator = make_integrator(dynamics.integrator, self.fluid.kelvin, gamma, dynamics.dt)
+            integrator.setRandomNumberSeed(seed)
         simulation = app.Simulation(
             self.create_topology(n_particles, box_length, chain_length=chain_length, species=species),
             system,

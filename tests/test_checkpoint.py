@@ -45,9 +45,13 @@ def _frames(path: Path) -> np.ndarray:
     return np.frombuffer(raw, dtype=np.uint8).reshape(layout["frames"], layout["frame"])
 
 
-def test_a_killed_and_resumed_nvt_run_equals_an_uninterrupted_one(tmp_path):
-    assert cli.main([*RUN, "--nvt", "--out", str(tmp_path / "whole")]) == 0
-    _killed_then_resumed(tmp_path / "resumed", ["--nvt"])
+@pytest.mark.parametrize("integrator", ["euler", "leimkuhler-matthews"])
+def test_a_killed_and_resumed_nvt_run_equals_an_uninterrupted_one(tmp_path, integrator):
+    # LM on the Reference platform is the 0 K BrownianIntegrator with its noise force, whose
+    # noise is keyed on the step count: the resumed run must draw the same R_n
+    extra = ["--nvt", "--integrator", integrator]
+    assert cli.main([*RUN, *extra, "--out", str(tmp_path / "whole")]) == 0
+    _killed_then_resumed(tmp_path / "resumed", extra)
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     assert (resumed / "state.csv").read_text() == (whole / "state.csv").read_text()  # every column, every digit
     np.testing.assert_array_equal(_frames(resumed / "trajectory.dcd"), _frames(whole / "trajectory.dcd"))
@@ -55,7 +59,7 @@ def test_a_killed_and_resumed_nvt_run_equals_an_uninterrupted_one(tmp_path):
     # the final positions, in double precision, from the checkpoints both runs wrote at step 300
     positions = []
     for folder in (whole, resumed):
-        simulation = _cli_simulation()
+        simulation = _cli_simulation(integrator)
         assert load_checkpoint(simulation, folder / "checkpoint.chk") == 300
         positions.append(simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(u.nanometer))
     np.testing.assert_array_equal(positions[0], positions[1])
@@ -73,10 +77,10 @@ def test_a_killed_and_resumed_npt_run_has_every_row_and_frame_once(tmp_path):
     assert struct.unpack("<4i", header[8:24]) == (15, 20, 20, 300)  # frames, first step, interval, last step
 
 
-def _cli_simulation():
+def _cli_simulation(integrator="euler"):
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=32)
-    dynamics = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=1 * u.picosecond, friction=scene.friction, integrator=integrator)
     return model.create_simulation(200, dynamics, platform="Reference")
 
 

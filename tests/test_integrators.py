@@ -37,9 +37,13 @@ import pytest
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.integrators import (
     INTEGRATORS,
+    NOISE_FORCE_GROUP,
     euler_maruyama_integrator,
+    integration_scheme,
+    leimkuhler_matthews_by_noise_force,
     leimkuhler_matthews_integrator,
     make_integrator,
+    physical_force_groups,
 )
 
 TEMPERATURE = 300.0  # K
@@ -54,6 +58,23 @@ SPRING = 100.0  # kJ/mol/nm^2; kT/k = 0.0249 nm^2
 # fixed a pass is deterministic, and a 4-sigma miss of a correct integrator has odds
 # ~6e-5 per assert if the seeds are changed.
 SIGMAS = 4.0
+
+# The sampling checks run on every way the package builds a scheme: LM also as a 0 K
+# BrownianIntegrator plus its noise force (the CPU route), against the same closed forms.
+NOISE_ROUTE = "leimkuhler-matthews/noise-force"
+ROUTES = (*INTEGRATORS, NOISE_ROUTE)
+
+
+def _scheme(route):
+    return route.split("/")[0]
+
+
+def _integrator(route, system, temperature, gamma, dt, seed):
+    """The route's integrator for ``system`` (the noise route adds its force to it)."""
+    if route == NOISE_ROUTE:
+        return leimkuhler_matthews_by_noise_force(system, temperature, gamma, dt, seed)
+    return make_integrator(route, temperature, gamma, dt)
+
 
 N_FREE = 2000
 FREE_STEPS = 50
@@ -94,11 +115,12 @@ def _positions(context):
 # ================================================================ free diffusion
 
 
-@pytest.mark.parametrize("name", INTEGRATORS)
-def test_free_diffusion_msd_matches_einstein(name):
+@pytest.mark.parametrize("route", ROUTES)
+def test_free_diffusion_msd_matches_einstein(route):
     dt = 0.01  # ps; no forces, so any step
-    integrator = make_integrator(name, TEMPERATURE * u.kelvin, GAMMA / u.picosecond, dt * u.picosecond)
-    context = _context(_system(N_FREE), integrator, np.zeros((N_FREE, 3)), seed=7)
+    name, system = _scheme(route), _system(N_FREE)
+    integrator = _integrator(route, system, TEMPERATURE * u.kelvin, GAMMA / u.picosecond, dt * u.picosecond, seed=7)
+    context = _context(system, integrator, np.zeros((N_FREE, 3)), seed=7)
     integrator.step(1)
     one_step = np.mean(np.sum(_positions(context) ** 2, axis=1))
     integrator.step(FREE_STEPS - 1)
@@ -140,12 +162,12 @@ def _stationary_variance(name, a):
     return KT / SPRING / (1.0 - a / 2) if name == "euler" else KT / SPRING
 
 
-def _measured_variance(name, a, seed):
-    dt = a * ZETA / SPRING
+def _measured_variance(route, a, seed):
+    name, dt, system = _scheme(route), a * ZETA / SPRING, _system(N_WELL, spring=SPRING)
     n_samples, spacing = SAMPLING[a]
-    integrator = make_integrator(name, TEMPERATURE, GAMMA, dt)  # plain floats in OpenMM units
+    integrator = _integrator(route, system, TEMPERATURE, GAMMA, dt, seed)  # plain floats in OpenMM units
     start = np.random.default_rng(seed).normal(0.0, math.sqrt(KT / SPRING), size=(N_WELL, 3))
-    context = _context(_system(N_WELL, spring=SPRING), integrator, start, seed)
+    context = _context(system, integrator, start, seed)
     # Burn-in: the variance relaxes as c^(2n), LM's E[x R] as c^n; 5/a steps is e^-5 or less.
     integrator.step(max(20, math.ceil(5 / a)))
     squares = []
@@ -157,11 +179,12 @@ def _measured_variance(name, a, seed):
 
 
 @pytest.mark.parametrize("a", [SMALL_A, LARGE_A])
-@pytest.mark.parametrize("name", INTEGRATORS)
-def test_harmonic_well_variance_matches_closed_form(name, a):
-    measured, std = _measured_variance(name, a, seed=3)
+@pytest.mark.parametrize("route", ROUTES)
+def test_harmonic_well_variance_matches_closed_form(route, a):
+    name = _scheme(route)
+    measured, std = _measured_variance(route, a, seed=3)
     expected = _stationary_variance(name, a)
-    print(f"{name} a={a}: <x^2> = {measured:.6g} nm^2, closed form {expected:.6g} (kT/k {KT / SPRING:.6g}), std {std:.2g}")
+    print(f"{route} a={a}: <x^2> = {measured:.6g} nm^2, closed form {expected:.6g} (kT/k {KT / SPRING:.6g}), std {std:.2g}")
     assert abs(measured - expected) < SIGMAS * std
     if a == LARGE_A and name == "euler":
         # ...and it is not kT/k: Euler doubles the variance at a = 1.
@@ -186,11 +209,89 @@ def test_leimkuhler_matthews_reuses_each_gaussian_in_two_steps():
     assert _positions(context) - x1 == pytest.approx(math.sqrt(KT * dt / (2 * ZETA)) * (r1 + r2), rel=1e-12)
 
 
-def test_massless_particles_stay_put_and_velocities_are_displacement_over_dt():
+def _noise_route(n, dt, seed, masses=None, platform="Reference"):
+    system = _system(n, masses=masses)
+    integrator = leimkuhler_matthews_by_noise_force(system, TEMPERATURE, GAMMA, dt, seed)
+    noise = next(f for f in system.getForces() if f.getForceGroup() == NOISE_FORCE_GROUP)
+    return system, integrator, noise
+
+
+def _gaussians(seed, k, n):
+    """R_k as the module docstring defines it, drawn here: PCG64(seed) advanced by k x 2^40."""
+    bits = np.random.PCG64(seed)
+    bits.advance(k << 40)
+    return np.random.Generator(bits).standard_normal((n, 3))
+
+
+def test_noise_route_steps_by_r_n_plus_r_next_and_reuses_each_gaussian():
+    dt, seed = 0.01, 11
+    system, integrator, _ = _noise_route(3, dt, seed)
+    context = _context(system, integrator, np.zeros((3, 3)), seed=seed, platform="Reference")
+    s = math.sqrt(KT * dt / (2 * ZETA))
+    r = [_gaussians(seed, k, 3) for k in range(4)]
+    for k in range(3):  # no force: x_{k+1} - x_k = s (R_k + R_{k+1})
+        x = _positions(context)
+        integrator.step(1)
+        assert _positions(context) - x == pytest.approx(s * (r[k] + r[k + 1]), rel=1e-12, abs=1e-15)
+    assert isinstance(integrator, openmm.BrownianIntegrator) and integrator.getTemperature().value_in_unit(u.kelvin) == 0
+
+
+def test_noise_route_gives_one_noise_per_step_however_often_it_is_evaluated():
+    dt, seed, n = 0.01, 5, 50
+    start = np.random.default_rng(0).normal(size=(n, 3))
+
+    def run(read_between):
+        system, integrator, _ = _noise_route(n, dt, seed)
+        context = _context(system, integrator, start, seed=seed, platform="Reference")
+        for _ in range(6):
+            if read_between:  # a reporter's or the guard's evaluation between steps
+                first = context.getState(getForces=True).getForces(asNumpy=True)
+                again = context.getState(getForces=True, getEnergy=True).getForces(asNumpy=True)
+                assert np.array_equal(first, again)
+            integrator.step(1)
+        return _positions(context)
+
+    assert np.array_equal(run(False), run(True))
+
+
+def test_physical_force_groups_leave_the_noise_out_and_it_has_no_energy():
+    system, integrator, noise = _noise_route(20, 0.01, 3)
+    well = openmm.CustomExternalForce("0.5*k*(x^2 + y^2 + z^2)")
+    well.addGlobalParameter("k", SPRING)
+    for i in range(20):
+        well.addParticle(i, [])
+    system.addForce(well)
+    x = np.random.default_rng(1).normal(size=(20, 3))
+    context = _context(system, integrator, x, seed=3, platform="Reference")
+    physical = context.getState(getForces=True, getEnergy=True, groups=physical_force_groups(system))
+    assert physical.getForces(asNumpy=True).value_in_unit(u.kilojoule_per_mole / u.nanometer) == pytest.approx(-SPRING * x, rel=1e-12)
+    everything = context.getState(getForces=True, getEnergy=True)
+    assert everything.getPotentialEnergy() == physical.getPotentialEnergy()  # the noise adds no energy
+    assert not np.allclose(everything.getForces(asNumpy=True), physical.getForces(asNumpy=True))
+    assert physical_force_groups(_system(2)) == set(range(32))  # without the noise force, every group
+
+
+def test_noise_route_refuses_a_second_noise_force_and_a_taken_group():
+    system, _, _ = _noise_route(2, 0.01, 1)
+    with pytest.raises(ValueError, match="already has a 'Leimkuhler-Matthews noise' force"):
+        leimkuhler_matthews_by_noise_force(system, TEMPERATURE, GAMMA, 0.01, 1)
+    other = _system(2, spring=SPRING)
+    other.getForce(0).setForceGroup(NOISE_FORCE_GROUP)
+    with pytest.raises(ValueError, match="force group 31 is taken"):
+        leimkuhler_matthews_by_noise_force(other, TEMPERATURE, GAMMA, 0.01, 1)
+    with pytest.raises(ValueError, match="seed must be a positive int, got 0"):
+        leimkuhler_matthews_by_noise_force(_system(2), TEMPERATURE, GAMMA, 0.01, 0)
+
+
+@pytest.mark.parametrize("route", ["custom", "noise"])
+def test_massless_particles_stay_put_and_velocities_are_displacement_over_dt(route):
     dt = 0.01
-    integrator = leimkuhler_matthews_integrator(TEMPERATURE, GAMMA, dt)
+    if route == "custom":
+        system, integrator = _system(2, masses=[MASS, 0.0]), leimkuhler_matthews_integrator(TEMPERATURE, GAMMA, dt)
+    else:
+        system, integrator, _ = _noise_route(2, dt, 2, masses=[MASS, 0.0])
     start = np.ones((2, 3))
-    context = _context(_system(2, masses=[MASS, 0.0]), integrator, start, seed=2, platform="Reference")
+    context = _context(system, integrator, start, seed=2, platform="Reference")
     integrator.step(1)
     x = _positions(context)
     assert np.all(x[1] == start[1]) and np.all(np.isfinite(x))
@@ -245,10 +346,13 @@ def test_create_simulation_builds_the_named_integrator():
     model, dynamics = _small_model(1.0)
     euler = model.create_simulation(100, dynamics, seed=3, platform="Reference")
     assert isinstance(euler.integrator, openmm.BrownianIntegrator)
+    assert integration_scheme(euler) == "euler"
     lm_dynamics = dataclasses.replace(dynamics, integrator="leimkuhler-matthews")
     simulation = model.create_simulation(100, lm_dynamics, seed=3, platform="Reference")
-    assert isinstance(simulation.integrator, openmm.CustomIntegrator)
-    assert simulation.integrator.getGlobalVariableByName("gamma") == pytest.approx(dynamics.zeta / model.fluid.mass, rel=1e-12)
+    # on the CPU and Reference platforms LM is the 0 K BrownianIntegrator with its noise force
+    assert isinstance(simulation.integrator, openmm.BrownianIntegrator) and integration_scheme(simulation) == "leimkuhler-matthews"
+    assert simulation.integrator.getFriction().value_in_unit(u.picosecond**-1) == pytest.approx(dynamics.zeta / model.fluid.mass, rel=1e-12)
+    assert [f.getName() for f in simulation.system.getForces() if f.getForceGroup() == NOISE_FORCE_GROUP] == ["Leimkuhler-Matthews noise"]
     (barostat,) = [f for f in simulation.system.getForces() if isinstance(f, openmm.MonteCarloBarostat)]
     assert barostat.getDefaultPressure().unit == u.bar
     box0 = simulation.context.getState().getPeriodicBoxVolume()

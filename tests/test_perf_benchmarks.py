@@ -46,13 +46,16 @@ def test_round_trip_quick(tmp_path):
 def test_lm_tax_quick(tmp_path):
     run("bench_lm_tax.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "lm_tax.csv")))
-    assert [row["variant"] for row in rows] == ["euler", "leimkuhler-matthews", "BrownianIntegrator, zero force",
-                                                "LM, zero force", "numpy: 3N Gaussians"]  # fmt: skip
+    assert [row["variant"] for row in rows] == ["euler", "leimkuhler-matthews", "LM CustomIntegrator",
+                                                "BrownianIntegrator, zero force", "LM, zero force",
+                                                "numpy: 3N Gaussians"]  # fmt: skip
     for row in rows:
         assert 0 < float(row["cpu_ms_min"]) <= float(row["cpu_ms_median"])
     ratios = (tmp_path / "lm_tax.md").read_text().splitlines()[-1].split("|")
     euler, lm = float(rows[0]["cpu_ms_median"]), float(rows[1]["cpu_ms_median"])
     assert float(ratios[2]) == pytest.approx(lm / euler, abs=1e-3)  # the table's LM / Euler is the rows'
+    custom = float(rows[2]["cpu_ms_median"])
+    assert float(ratios[5]) == pytest.approx(custom / euler, abs=1e-3)
 
 
 def test_compare_before_finds_the_committed_code_equal_to_rounding(tmp_path):

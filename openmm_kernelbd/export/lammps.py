@@ -59,6 +59,7 @@ import openmm.unit as u
 
 from .. import units
 from ..forces import CW
+from ..integrators import NOISE_FORCE_NAME
 from ..terms import build_of, require
 
 KJ_PER_KCAL = 4.184  # LAMMPS units real: kcal/mol (thermochemical calorie)
@@ -357,6 +358,9 @@ def write_lammps(simulation, model, dynamics, folder, *, frame_interval: int = 1
     require(build.terms, "lammps", "write_lammps", "the export has no LAMMPS counterpart for it")
     by_hand = [force for index, force in enumerate(simulation.system.getForces()) if index not in build.force_terms]
     for force in by_hand:  # forces added to the System outside the model's terms
+        if force.getName() == NOISE_FORCE_NAME:
+            raise ValueError(f"the Simulation integrates with Leimkuhler-Matthews (its {NOISE_FORCE_NAME!r} force); "
+                             f"LAMMPS fix brownian is the Euler-Maruyama scheme")
         if not isinstance(force, _KNOWN_FORCES):
             raise ValueError(f"write_lammps cannot express the System's {type(force).__name__} in LAMMPS input")
     for name, value in (("frame_interval", frame_interval), ("thermo_interval", thermo_interval)):

@@ -188,7 +188,8 @@ class SlipSprings(Term):
 
     def describe(self):
         number = f"z={self.activity:.4g}" if self.activity is not None else f"M_e={self.entanglement_mass:.4g} Da"
-        return f"slip-springs (a^2={self.a2:.4g} nm^2, {number}, every {self.hop_interval} steps)"
+        rate = "nu=kT/(zeta b^2)" if self.hop_rate is None else f"nu={self.hop_rate:.4g}/ps"
+        return f"slip-springs (a^2={self.a2:.4g} nm^2, {number}, {rate}, every {self.hop_interval} steps)"
 
     # -- helpers -------------------------------------------------------------------------
     def ends_per_bead(self, particle_mass: float, number_density: float) -> float:

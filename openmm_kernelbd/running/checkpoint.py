@@ -43,6 +43,8 @@ from pathlib import Path
 
 import openmm
 
+from ..integrators import integration_scheme
+
 #: Version of the manifest's layout.
 MANIFEST_FORMAT = 1
 
@@ -74,12 +76,21 @@ def _stateful_terms(simulation) -> list:
     return [term for term in (build.terms if build is not None else ()) if term.state(build) is not None]
 
 
+def _scheme(simulation) -> str:
+    """The integration scheme, so that an Euler checkpoint does not resume into LM's 0 K BrownianIntegrator."""
+    try:
+        return integration_scheme(simulation)
+    except ValueError:
+        return type(simulation.integrator).__name__  # a user's own integrator: its type is all there is
+
+
 def simulation_record(simulation) -> dict:
     """What a checkpoint must be resumed into: particle count, integrator, step, temperature, barostat, platform."""
     integrator = simulation.integrator
     record = {
         "particles": simulation.system.getNumParticles(),
         "integrator": type(integrator).__name__,
+        "scheme": _scheme(simulation),
         "timestep_ps": repr(integrator.getStepSize().value_in_unit(openmm.unit.picosecond)),
         "platform": simulation.context.getPlatform().getName(),
         "openmm": openmm.version.version,

@@ -34,6 +34,7 @@ import openmm.unit as u
 from tqdm.auto import tqdm
 
 from .checkpoint import manifest_path, save_checkpoint
+from ..integrators import physical_force_groups
 from ..stability.guard import SimulationBlowUp, StabilityGuard
 
 #: Steps between the NaN checks of an unguarded run (``guard=None``).
@@ -41,7 +42,9 @@ UNGUARDED_CHUNK = 1000
 
 
 def _state(simulation, forces: bool = True):
-    return simulation.context.getState(getPositions=True, getEnergy=True, getForces=forces, enforcePeriodicBox=False)
+    # without Leimkuhler-Matthews' noise force: the guard checks the model's forces, not the noise
+    return simulation.context.getState(getPositions=True, getEnergy=True, getForces=forces, enforcePeriodicBox=False,
+                                       groups=physical_force_groups(simulation.system))
 
 
 def _broken(simulation) -> bool:
