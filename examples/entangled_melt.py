@@ -18,7 +18,11 @@ and one thread, at 0.1 dt_crit of the model with slip-springs. Each run gives
 
 Each chain length's results are written to ``--out/Nb<N>.json`` as soon as its
 run ends, so a killed campaign keeps what it finished (rerun with the same
-options to do the rest). Then results.md, gt.png, g1.png and d_of_m.png::
+options to do the rest). Within a run, every ``--save-every`` frames the
+Simulation's checkpoint (slip-springs included), the stored frames and the
+stress correlators go to ``--out/Nb<N>.partial/``: the same command resumes a
+killed run from there, and ends with the results of an unkilled one. Then
+results.md, gt.png, g1.png and d_of_m.png::
 
     NUMBA_NUM_THREADS=1 python examples/entangled_melt.py --out docs/rheology/entangled
     python examples/entangled_melt.py --quick --out entangled_quick   # a smoke run of seconds
@@ -29,6 +33,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
+import shutil
 import sys
 import time
 
@@ -44,6 +50,7 @@ from openmm_kernelbd.analysis import rouse  # noqa: E402
 from openmm_kernelbd.analysis.statistics import Estimate  # noqa: E402
 from openmm_kernelbd.forces.slip_springs import live_springs  # noqa: E402
 from openmm_kernelbd.provenance import describe_machine  # noqa: E402
+from openmm_kernelbd.running.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
 from openmm_kernelbd.scenes import entangled_polyethylene  # noqa: E402
 from openmm_kernelbd.scripting import script_parser  # noqa: E402
 
@@ -85,6 +92,7 @@ def parse(argv=None):
     parser.add_argument("--hop-barrier", type=float, default=0.0,
                         help="A_0 in kT: hop_rate = exp(-A_0) kT/(zeta b^2) (default 0, the authors' choice)")
     parser.add_argument("--no-slip-springs", action="store_true", help="the same melt and time step without slip-springs")
+    parser.add_argument("--save-every", type=int, default=100, help="frames between the saves a killed run resumes from")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="write the summary from the OUT/Nb*.json of the chain lengths, run nothing")
     args = parser.parse_args(argv)
@@ -122,8 +130,44 @@ def end_to_end_correlation(ree, max_lag):
     return c / np.mean(np.sum(ree**2, axis=2), axis=0)
 
 
-def simulate(scene, nb, args):
-    """One NVT run of ``args.beads // nb`` chains of ``nb``; returns the stored frames and the stress correlators."""
+def _save_partial(folder, key, simulation, frames, correlators, cpu_s):
+    """Write the run so far to ``folder`` whole or not at all: built beside it, then swapped in by renames."""
+    fresh, old = folder.with_name(folder.name + ".new"), folder.with_name(folder.name + ".old")
+    shutil.rmtree(fresh, ignore_errors=True)
+    fresh.mkdir(parents=True)
+    save_checkpoint(simulation, fresh / "state.chk")
+    np.savez(fresh / "frames.npz", **{name: np.array(values) for name, values in frames.items()})
+    (fresh / "correlators.pkl").write_bytes(pickle.dumps(correlators))
+    (fresh / "progress.json").write_text(json.dumps({"key": key, "frames": len(frames["middle"]), "cpu_s": cpu_s}))
+    if folder.exists():
+        folder.rename(old)
+    fresh.rename(folder)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _load_partial(folder, key, simulation):
+    """(frames, correlators, cpu_s) of a saved run with this key, loaded into ``simulation``; None if there is none."""
+    old = folder.with_name(folder.name + ".old")
+    if not folder.exists() and old.exists():  # killed between the two renames: the previous save is whole
+        old.rename(folder)
+    progress = folder / "progress.json"
+    if not progress.exists() or json.loads(progress.read_text())["key"] != key:
+        return None
+    record = json.loads(progress.read_text())
+    load_checkpoint(simulation, folder / "state.chk")
+    with np.load(folder / "frames.npz") as stored:
+        frames = {name: list(stored[name]) for name in stored.files}
+    if len(frames["middle"]) != record["frames"]:
+        raise RuntimeError(f"{folder}: frames.npz holds {len(frames['middle'])} frames, progress.json {record['frames']}")
+    return frames, pickle.loads((folder / "correlators.pkl").read_bytes()), record["cpu_s"]
+
+
+def simulate(scene, nb, args, key=None):
+    """One NVT run of ``args.beads // nb`` chains of ``nb``; returns the stored frames and the stress correlators.
+
+    With ``key`` (the run's options), saves to ``--out/Nb<nb>.partial`` every
+    ``args.save_every`` frames and resumes from there when the key matches.
+    """
     b, probe = scene.bond_length, scene.dynamics
     # without slip-springs: the same melt at the same time step (that of the model with them), for the comparison
     model = KernelBDModel(scene.melt.fluid, n_neighbors=scene.model.n_neighbors) if args.no_slip_springs else scene.model
@@ -141,28 +185,38 @@ def simulate(scene, nb, args):
     guard = StabilityGuard(model, dynamics, bond_length=b)
     print(f"Nb = {nb}: {chains} chains, dt = {dynamics.dt:.4g} ps, tau_1 = {tau1 / 1e3:.4g} ns, "
           f"{equilibration} + {steps} steps", flush=True)
-    run(simulation, equilibration, guard, progress=False)
     stress = StressReporter(None, args.stress_interval, block_samples=max(16, steps // args.stress_interval // STRESS_BLOCKS))
+    frames = {"middle": [], "ends": [], "com": [], "springs": []}
+    partial = args.out / f"Nb{nb}.partial"
+    cpu0, cpu_before = time.process_time(), 0.0
+    resumed = _load_partial(partial, key, simulation) if key is not None else None
+    if resumed is None:
+        run(simulation, equilibration, guard, progress=False)
+    else:
+        frames, stress.correlators, cpu_before = resumed
+        print(f"  Nb = {nb}: resumed from {partial} at frame {len(frames['middle'])}", flush=True)
     simulation.reporters.append(stress)
-    middle, ends, com, springs = [], [], [], []
     report_every = max(1, steps // args.frames // 10)
-    for k in range(steps // args.frames):
+    for k in range(len(frames["middle"]), steps // args.frames):
         run(simulation, args.frames, guard, progress=False)
         x = simulation.context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer)
         x = x.reshape(chains, nb, 3)
-        middle.append(x[:, nb // 2])
-        ends.append(x[:, -1] - x[:, 0])
-        com.append(x.mean(axis=1))
-        springs.append(0 if args.no_slip_springs else len(live_springs(simulation).pairs))
+        frames["middle"].append(x[:, nb // 2])
+        frames["ends"].append(x[:, -1] - x[:, 0])
+        frames["com"].append(x.mean(axis=1))
+        frames["springs"].append(0 if args.no_slip_springs else len(live_springs(simulation).pairs))
         if not args.no_progress and (k + 1) % report_every == 0:
             print(f"  Nb = {nb}: {(k + 1) * args.frames}/{steps} steps", flush=True)
+        if key is not None and (k + 1) % args.save_every == 0 and k + 1 < steps // args.frames:
+            _save_partial(partial, key, simulation, frames, stress.correlators, cpu_before + time.process_time() - cpu0)
     simulation.reporters.remove(stress)
     box = simulation.context.getState().getPeriodicBoxVectors(asNumpy=True).value_in_unit(unit.nanometer)
     volume = float(box[0][0] * box[1][1] * box[2][2])
     info = {"chains": chains, "n": n, "dt_ps": dynamics.dt, "zeta": zeta, "kT": kT, "b_nm": b_nm, "tau1_ps": tau1,
             "steps": steps, "equilibration_steps": equilibration, "volume_nm3": volume, "box_nm": float(box[0][0]),
-            "kmc_counts": {} if args.no_slip_springs else live_springs(simulation).counts, "slip_springs": not args.no_slip_springs}
-    return info, np.array(middle), np.array(ends), np.array(com), np.array(springs), stress.correlators
+            "kmc_counts": {} if args.no_slip_springs else live_springs(simulation).counts, "slip_springs": not args.no_slip_springs,
+            "cpu_s_before_resume": cpu_before}
+    return (info, *(np.array(frames[name]) for name in ("middle", "ends", "com", "springs")), stress.correlators)
 
 
 def analyse(scene, nb, args, info, middle, ends, com, springs, correlators):
@@ -257,10 +311,11 @@ def main(argv=None):
             results.append(json.loads(path.read_text()))
             continue
         cpu0, wall0 = time.process_time(), time.perf_counter()
-        r = analyse(scene, nb, args, *simulate(scene, nb, args))
-        r.update(key=key, cpu_s=time.process_time() - cpu0, wall_s=time.perf_counter() - wall0,
+        r = analyse(scene, nb, args, *simulate(scene, nb, args, key))
+        r.update(key=key, cpu_s=r["cpu_s_before_resume"] + time.process_time() - cpu0, wall_s=time.perf_counter() - wall0,
                  load_average=os.getloadavg()[0], machine=describe_machine(), command=args.command)
         path.write_text(json.dumps({k: _plain(v) for k, v in r.items()}, default=_plain))
+        shutil.rmtree(args.out / f"Nb{nb}.partial", ignore_errors=True)  # the results hold it all now
         results.append(json.loads(path.read_text()))
         print(f"Nb = {nb}: D_cm/D_Rouse = {r['d_cm_nm2_ps'].value / r['d_rouse_nm2_ps']:.3f}, "
               f"tau_d/tau_d,Rouse = {r['tau_d_ps'].value / r['tau_d_rouse_ps']:.3f} ({r['cpu_s']:.0f} CPU s)", flush=True)
@@ -288,8 +343,17 @@ def plateau(scene, r):
     if window.sum() < 2:
         return None
     g, e, rouse_g = (np.array(r[k])[window] * MPA for k in ("G", "G_error", "G_rouse"))
+    # flatness: the slope of ln G between the window's two halves (a plateau: 0; the Rouse chain's, beside it)
+    half = len(g) // 2
+    first, second = slice(0, half), slice(half, len(g))
+    span = float(np.mean(np.log(t[window][second])) - np.mean(np.log(t[window][first])))
+    slope = None
+    if g[first].mean() > 0 and g[second].mean() > 0:
+        slope = Estimate(float(np.log(g[second].mean() / g[first].mean()) / span),
+                         float(math.hypot(e[first].mean() / g[first].mean(), e[second].mean() / g[second].mean()) / span))
     return {"G": Estimate(float(g.mean()), float(e.mean())), "G_rouse": float(rouse_g.mean()),
-            "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum())}
+            "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum()),
+            "slope": slope, "rouse_slope": float(np.log(rouse_g[second].mean() / rouse_g[first].mean()) / span)}
 
 
 #: The window of g1's reptation regime, fixed before looking: from this many tau_e to this fraction of tau_1.
@@ -446,15 +510,19 @@ def write_markdown(path, args, results, summary, scene):
     lines += ["", f"## The plateau (tau_e = {summary['tau_e_ps'] / 1e3:.3g} ns: the Rouse time of one entanglement strand of "
               "M_e/m beads)", "",
               "G(t) averaged over 3 tau_e <= t <= tau_d/3 (error: the mean of the lags' errors, an upper bound), and the Rouse "
-              "G(t) of the same chains over the same lags:", "",
-              "| Nb | window [ns] | G [MPa] | Rouse G [MPa] | excess |", "|---|---|---|---|---|"]
+              "G(t) of the same chains over the same lags. Flatness: the slope ln(G_2/G_1)/ln(t_2/t_1) between the "
+              "window's two halves (G_k their mean G, t_k the geometric mean of their lags; error from the halves' errors, "
+              "an upper bound): a plateau has 0.", "",
+              "| Nb | window [ns] | G [MPa] | Rouse G [MPa] | excess | slope of G | Rouse's slope |",
+              "|---|---|---|---|---|---|---|"]
     for r in results:
         pl = summary["plateau"].get(str(r["chain_length"]))
         if pl is None:
-            lines.append(f"| {r['chain_length']} | empty (tau_d/3 < 3 tau_e) | | | |")
+            lines.append(f"| {r['chain_length']} | empty (tau_d/3 < 3 tau_e) | | | | | |")
             continue
+        slope = "G <= 0 in a half" if pl.get("slope") is None else f"{pl['slope'][0]:.2f} +- {pl['slope'][1]:.2f}"
         lines.append(f"| {r['chain_length']} | {pl['from_ns']:.3g}-{pl['to_ns']:.3g} | {pl['G'][0]:.3g} +- {pl['G'][1]:.2g} | "
-                     f"{pl['G_rouse']:.3g} | {pl['G'][0] - pl['G_rouse']:.3g} |")
+                     f"{pl['G_rouse']:.3g} | {pl['G'][0] - pl['G_rouse']:.3g} | {slope} | {pl['rouse_slope']:.2f} |")
     lines += ["", "## Against experiment (polyethylene melt)", "",
               "| quantity | this model | experiment | source | |", "|---|---|---|---|---|"]
     pl = summary["plateau"].get(str(results[-1]["chain_length"]))

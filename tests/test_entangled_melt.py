@@ -109,5 +109,48 @@ def test_window_slope_and_plateau_on_known_curves():
     flat = module.plateau(scene, r)
     assert flat["G"].value == pytest.approx(0.9 * module.MPA) and flat["G_rouse"] == pytest.approx(0.3 * module.MPA)
     assert flat["to_ns"] * 1e3 <= 7.0e5 / 3 and flat["from_ns"] * 1e3 >= 3 * tau_e
+    assert flat["slope"].value == pytest.approx(0.0, abs=1e-12) and flat["rouse_slope"] == pytest.approx(0.0, abs=1e-12)
+    # a power law G ~ t^-1/2 (Rouse's intermediate regime) on log-spaced lags, as the multiple-tau correlator
+    # gives them, comes back close to -1/2: the halves' means of a power law differ from its values at the
+    # halves' geometric mean lags by a factor that is nearly the same in both halves
+    lags = np.geomspace(1e2, 6.4e6, 200)
+    tail = dict(r, g_times_ps=lags, G=0.9 * lags**-0.5, G_error=0.1 * lags**-0.5, G_rouse=0.3 * lags**-0.5)
+    steep = module.plateau(scene, tail)
+    assert steep["slope"].value == pytest.approx(-0.5, abs=0.03) and steep["rouse_slope"] == pytest.approx(steep["slope"].value)
+    inside = np.log(lags[(lags >= 3 * tau_e) & (lags <= 7.0e5 / 3)])
+    half = len(inside) // 2
+    span = inside[half:].mean() - inside[:half].mean()  # ln(t2/t1) of the halves' geometric means
+    assert steep["slope"].value == pytest.approx(-0.5, abs=0.01)
+    assert steep["slope"].error == pytest.approx(math.hypot(1 / 9, 1 / 9) / span, rel=1e-9)  # each half's e/G is 1/9
     r["tau1_ps"] = 10 * tau_e  # a chain too short for the window
     assert module.g1_window_slope(scene, r) is None
+
+
+def test_a_killed_run_resumes_from_its_last_save_and_ends_as_an_unkilled_one(tmp_path, monkeypatch):
+    """--quick at Nb = 5 (40 frames), saving every 8 frames; the first try dies after its third save."""
+    module = example()
+    options = ["--quick", "--chain-lengths", "5", "--no-progress", "--save-every", "8", "--out"]
+    with pytest.warns(UserWarning):
+        module.main([*options, str(tmp_path / "whole")])
+    save, saves = module._save_partial, []
+
+    def save_then_die(*a, **k):
+        save(*a, **k)
+        saves.append(1)
+        if len(saves) == 3:
+            raise KeyboardInterrupt("killed after its third save")
+
+    monkeypatch.setattr(module, "_save_partial", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        module.main([*options, str(tmp_path / "cut")])
+    partial = tmp_path / "cut" / "Nb5.partial"
+    assert json.loads((partial / "progress.json").read_text())["frames"] == 24 and not (tmp_path / "cut" / "Nb5.json").exists()
+    monkeypatch.setattr(module, "_save_partial", save)
+    with pytest.warns(UserWarning):
+        module.main([*options, str(tmp_path / "cut")])
+    assert not partial.exists()  # the results hold it all now
+    whole, cut = (json.loads((tmp_path / f / "Nb5.json").read_text()) for f in ("whole", "cut"))
+    bookkeeping = {"cpu_s", "wall_s", "load_average", "cpu_s_before_resume", "key", "command"}
+    assert cut["cpu_s_before_resume"] > 0 and whole["cpu_s_before_resume"] == 0
+    for name in sorted(set(whole) - bookkeeping):
+        assert cut[name] == whole[name], name  # every frame, spring count and correlator, bit for bit
