@@ -33,10 +33,10 @@ def test_the_fast_cases_of_the_fault_table_behave_as_documented(tmp_path):
     assert lost["one byte of the checkpoint flipped"].startswith("nothing lost")
 
 
-def _simulation(dt_ps=10.0):
+def _simulation(dt_ps=10.0, integrator="euler"):
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=32)
-    dynamics = BrownianDynamics(timestep=dt_ps * u.picosecond, friction=scene.friction)
+    dynamics = BrownianDynamics(timestep=dt_ps * u.picosecond, friction=scene.friction, integrator=integrator)
     return model.create_simulation(200, dynamics, platform="Reference")
 
 
@@ -83,6 +83,10 @@ def test_resume_refuses_a_checkpoint_of_another_kind_of_simulation(tmp_path):
     with pytest.raises(CheckpointError, match=r"timestep_ps 20.0 \(was 10.0\)"):
         resume(_simulation(20.0), path)
     assert resume(_simulation(10.0), tmp_path / "none.chk") is None  # no checkpoint at all: start at step 0
+    # on the Reference platform both schemes are a BrownianIntegrator (LM at 0 K with its noise force):
+    # the record's scheme tells them apart
+    with pytest.raises(CheckpointError, match=r"scheme leimkuhler-matthews \(was euler\).*temperature_k 0.0 \(was 450.0\)"):
+        resume(_simulation(10.0, "leimkuhler-matthews"), path)
 
 
 def test_topology_names_species_and_chains_and_no_real_element(tmp_path):
