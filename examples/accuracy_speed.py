@@ -69,7 +69,7 @@ def measure_point(point: dict) -> dict:
         "cw": cw,
         "density_cal_ratio": cal.equilibrium_density.value / n_eos, "density_cal_ratio_err": cal.equilibrium_density.error / n_eos,
         "compressibility_cal_ratio": cal.ratio.value, "compressibility_cal_ratio_err": cal.ratio.error,
-        "cpu_s": raw.cpu_seconds + cal.cpu_seconds,
+        "cpu_s": raw.cpu_seconds + cal.cpu_seconds, "machine": describe_machine(),
     }
 
 
@@ -143,9 +143,13 @@ def main(argv=None) -> None:
     fronts = {c: pareto_front(rows, c) for c in (False, True)}
     lines = ["# Accuracy against speed", "",
              f"Command: `nice -n 19 python examples/accuracy_speed.py {argv_text}`  ",
-             f"Machine: {describe_machine()} (shared). OpenMM CPU platform, numba backend, one thread; N = {args.particles}, "
+             # a rerun with the same options measures nothing new (scan.jsonl) and re-prices the points with
+             # the cost model as it is now: the accuracy and the cost may come from different machines
+             f"Accuracy runs on: {'; '.join(sorted({r.get('machine', 'not recorded in scan.jsonl') for r in rows}))} (shared). "
+             f"OpenMM CPU platform, numba backend, one thread; N = {args.particles}, "
              f"{args.steps} steps per pressure-slope run (two runs at n(1 -+ 1 %), plus the density search), 1 atm. "
-             f"Cost from the cost model (docs/benchmarks/cost_model.md) at N = {args.cost_particles}: wall s per unit of "
+             f"Cost from the cost model as of this chart's writing (openmm_kernelbd/data/cost_model.csv; its machine and "
+             f"command in docs/benchmarks/cost_model.md) at N = {args.cost_particles}: wall s per unit of "
              "reduced time per particle. Errors: one standard error. Raw: Cw = 1. Calibrated: Cw = n_sim/n_eos (eq 38) and "
              "C_zeta = D_sim/D_E; the density left after one Cw step and kappa with Cw are measured, D is exact to its error. "
              "Front: no other point cheaper and more accurate (worst of the three) by more than the errors; raw R, calibrated C.",
