@@ -289,9 +289,8 @@ def _plain(value):
     return value
 
 
-def main(argv=None):
-    args = parse(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+def build_scene(args):
+    """The entangled polyethylene scene with the options' slip-springs (``--entanglement-mass``, ``--hop-barrier``)."""
     options = {} if args.entanglement_mass is None else {"entanglement_mass": args.entanglement_mass * unit.dalton}
     scene = entangled_polyethylene(**options)
     if args.hop_barrier:
@@ -299,6 +298,13 @@ def main(argv=None):
         b = scene.bond_length.value_in_unit(unit.nanometer)
         nu = math.exp(-args.hop_barrier) * scene.model.fluid.kT / (scene.dynamics.zeta * b**2)
         scene = entangled_polyethylene(**options, hop_rate=nu / unit.picosecond)
+    return scene
+
+
+def main(argv=None):
+    args = parse(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    scene = build_scene(args)
     results = []
     for nb in args.chain_lengths:
         path = args.out / f"Nb{nb}.json"

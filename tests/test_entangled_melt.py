@@ -154,3 +154,17 @@ def test_a_killed_run_resumes_from_its_last_save_and_ends_as_an_unkilled_one(tmp
     assert cut["cpu_s_before_resume"] > 0 and whole["cpu_s_before_resume"] == 0
     for name in sorted(set(whole) - bookkeeping):
         assert cut[name] == whole[name], name  # every frame, spring count and correlator, bit for bit
+
+
+def test_hop_barrier_and_entanglement_mass_options_set_the_springs():
+    module = example()
+    default = module.build_scene(module.parse(["--quick"]))
+    assert default.slip_springs.hop_rate is None  # the term reads kT/(zeta b^2) from the integrator
+    scene = module.build_scene(module.parse(["--quick", "--hop-barrier", "2.3", "--entanglement-mass", "414"]))
+    # nu = exp(-A_0) kT/(m gamma b^2), every factor from the melt's own definitions
+    melt, b = scene.melt, scene.bond_length.value_in_unit(u.nanometer)
+    zeta = (melt.friction * u.AVOGADRO_CONSTANT_NA).value_in_unit(u.gram / u.mole / u.picosecond)  # dalton/ps
+    kT = (u.MOLAR_GAS_CONSTANT_R * melt.fluid.temperature).value_in_unit(u.kilojoule_per_mole)
+    assert scene.slip_springs.hop_rate == pytest.approx(math.exp(-2.3) * kT / (zeta * b**2), rel=1e-12)
+    assert scene.slip_springs.entanglement_mass == pytest.approx(414.0)
+    assert "nu=" in scene.slip_springs.describe() and "/ps" in scene.slip_springs.describe()
