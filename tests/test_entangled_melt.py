@@ -168,3 +168,28 @@ def test_hop_barrier_and_entanglement_mass_options_set_the_springs():
     assert scene.slip_springs.hop_rate == pytest.approx(math.exp(-2.3) * kT / (zeta * b**2), rel=1e-12)
     assert scene.slip_springs.entanglement_mass == pytest.approx(414.0)
     assert "nu=" in scene.slip_springs.describe() and "/ps" in scene.slip_springs.describe()
+
+
+def test_spring_density_calibration_recovers_a_linear_modulus(tmp_path):
+    """G = 0.3 + 0.25 s MPa at every lag: the fit returns both, and 2.6 MPa needs s = 9.2 springs, M_e = M/18.4."""
+    module = load_script("examples", "spring_density")
+    t = np.geomspace(100.0, 2e5, 60)  # ps
+    folders = []
+    for k, s in enumerate([5.3, 10.4, 16.1]):
+        folder = tmp_path / f"run{k}"
+        folder.mkdir()
+        g = (0.3 + 0.25 * s) / module.MPA
+        run = {"g_times_ps": t.tolist(), "G": [g] * len(t), "G_error": [0.1 * g] * len(t), "springs_per_chain": [s, 0.01],
+               "target_springs_per_chain": s, "molar_mass": 8977.0,
+               "steps": 60000, "dt_ps": 15.84, "tau1_ps": 1.56e5}
+        (folder / "Nb20.json").write_text(json.dumps(run))
+        folders.append(str(folder))
+    result = module.main([*folders, "--out", str(tmp_path / "out")])
+    assert result["intercept_MPa"][0] == pytest.approx(0.3, abs=1e-9)
+    assert result["slope_MPa_per_spring"][0] == pytest.approx(0.25, rel=1e-9)
+    assert result["springs_per_chain_at_target"][0] == pytest.approx(9.2, rel=1e-9)
+    assert result["entanglement_mass_at_target"][0] == pytest.approx(8977.0 / 18.4, rel=1e-9)
+    assert result["entanglement_mass_input"] == pytest.approx([8977.0 / (2 * s) for s in (5.3, 10.4, 16.1)])
+    assert "entanglement_mass=" in (tmp_path / "out" / "spring_density.md").read_text()
+    with pytest.raises(ValueError, match="fewer than two lags"):
+        module.window_mean(json.loads((tmp_path / "run0" / "Nb20.json").read_text()), (1e4, 2e4))
