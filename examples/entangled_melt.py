@@ -151,9 +151,9 @@ def _load_partial(folder, key, simulation):
     if not folder.exists() and old.exists():  # killed between the two renames: the previous save is whole
         old.rename(folder)
     progress = folder / "progress.json"
-    if not progress.exists() or json.loads(progress.read_text())["key"] != key:
+    record = json.loads(progress.read_text()) if progress.exists() else None
+    if record is None or record["key"] != key:
         return None
-    record = json.loads(progress.read_text())
     load_checkpoint(simulation, folder / "state.chk")
     with np.load(folder / "frames.npz") as stored:
         frames = {name: list(stored[name]) for name in stored.files}

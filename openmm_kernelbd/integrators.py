@@ -43,7 +43,7 @@ LM is built in one of two ways that make the same chain of positions in law:
   ``(zeta/dt) sqrt(kT dt/(2 zeta)) (R_n + R_{n+1})`` by a ``PythonForce`` of
   zero energy in its own force group, ``NOISE_FORCE_GROUP``. On the CPU, a
   CustomIntegrator runs its per-DOF expressions through a generic evaluator,
-  which cost 1.23x Euler's step at N = 2000 (docs/benchmarks/lm_tax); drawing
+  which cost 1.24x Euler's step at N = 2000 (docs/benchmarks/lm_tax); drawing
   the Gaussians in numpy costs a few per cent. R_k is a function of the seed and
   the Context's step count k alone (``LeimkuhlerMatthewsNoise``), so every
   evaluation at one step (a ``getState(getForces=True)`` between steps, a

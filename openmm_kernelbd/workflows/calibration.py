@@ -198,16 +198,10 @@ def replace_dynamics(dynamics: BrownianDynamics, c_zeta: float) -> BrownianDynam
 # ----------------------------------------------------------------------------------------
 
 #: Stop when the measured n_sim is within this fraction of the target density (issue 13).
-def _within(limit: float, tolerance: float, sigmas: float) -> str:
-    if limit <= tolerance:
-        return f"within {tolerance:g}"
-    return (f"within {sigmas:g} standard errors of its measurement, {limit:.3g}: the {tolerance:g} tolerance is finer than "
-            "this run length resolves; run more steps to meet it")
-
-
 DENSITY_TOLERANCE = 1e-3
 #: Stop when the measured kappa_sim is within this fraction of the target compressibility.
 COMPRESSIBILITY_TOLERANCE = 0.02
+
 #: Prior Jacobian of (ln n_sim, ln kappa_sim) on (ln Cw, ln kappa_eos'): the box density
 #: goes as 1/Cw (eq 28) and the fluid's compressibility follows the EoS's. Broyden's
 #: updates replace it with the measured response from the second point on.
@@ -223,6 +217,14 @@ MAX_LOG_STEP = math.log(2.0)
 MIN_COMPRESSIBILITY_RESPONSE = 0.2
 #: The response is judged only after a step that moved ln kappa_eos' by at least this much.
 MIN_PROBE = 0.2
+
+
+def _within(limit: float, tolerance: float, sigmas: float) -> str:
+    """How a target was met: within its tolerance, or within ``sigmas`` errors of a coarser measurement."""
+    if limit <= tolerance:
+        return f"within {tolerance:g}"
+    return (f"within {sigmas:g} standard errors of its measurement, {limit:.3g}: the {tolerance:g} tolerance is finer than "
+            "this run length resolves; run more steps to meet it")
 
 
 @dataclass(frozen=True)
