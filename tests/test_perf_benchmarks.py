@@ -1,6 +1,7 @@
 """The CPU-performance benchmarks' --quick modes run and write their tables (docs/benchmarks/roofline.md)."""
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,20 @@ def test_pair_pass_quick(tmp_path):
         assert float(row["pairs"]) > 0 and float(row["ns_per_pair_min"]) > 0
         assert float(row["cpu_min_ms"]) <= float(row["cpu_median_ms"])
     assert "ns/pair" in (tmp_path / "pair_pass.md").read_text()
+
+
+def test_simd_pass_trial_quick(tmp_path):
+    # The trial is only worth its timing if it computes the same thing: both are double
+    # precision and differ in summation order only (~1e-16 per pair, ~1e2 terms per sum).
+    run("bench_simd_pass.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "simd_pass.csv")))
+    assert {row["variant"] for row in rows} == {"package (cache)", "trial (SIMD, no cache)"}
+    for row in rows:
+        assert float(row["energy_rel"]) < 1e-12 and float(row["force_rel"]) < 1e-12 and float(row["virial_rel"]) < 1e-12
+        assert float(row["ns_per_pair_min"]) > 0
+    table = (tmp_path / "simd_pass.md").read_text()
+    sqrts = [int(n) for n in re.findall(r"pass \d (\d+)", table.split("vsqrtpd ymm` instructions:")[1].splitlines()[0])]
+    assert len(sqrts) == 2 and min(sqrts) > 0  # both passes vectorised
 
 
 def test_roofline_quick(tmp_path):
