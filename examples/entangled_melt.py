@@ -359,7 +359,24 @@ def plateau(scene, r):
                          float(math.hypot(e[first].mean() / g[first].mean(), e[second].mean() / g[second].mean()) / span))
     return {"G": Estimate(float(g.mean()), float(e.mean())), "G_rouse": float(rouse_g.mean()),
             "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum()),
-            "slope": slope, "rouse_slope": float(np.log(rouse_g[second].mean() / rouse_g[first].mean()) / span)}
+            "slope": slope, "rouse_slope": float(np.log(rouse_g[second].mean() / rouse_g[first].mean()) / span),
+            "network": phantom_network_modulus(r)}
+
+
+def phantom_network_modulus(r):
+    """xi kT/V [MPa] with its error: the modulus the springs would give if they neither slid nor were renewed.
+
+    Held fixed, the springs make the melt a phantom network of Gaussian springs (the EoS adds no
+    equilibrium shear stress), whose modulus is xi kT/V with xi its cycle rank (Flory 1976; any
+    functionality and strand lengths). With beads as vertices and bonds and springs as edges,
+    xi = E - V + C = M - n_chains + C; C = 1, since a chain without a spring end has probability
+    exp(-2 M/n_chains). None without springs.
+    """
+    springs, springs_err = r.get("springs_per_chain", (0.0, 0.0))
+    if springs <= 0:
+        return None
+    scale = r["kT"] / r["volume_nm3"] * MPA
+    return Estimate(float((r["chains"] * (springs - 1) + 1) * scale), float(r["chains"] * springs_err * scale))
 
 
 #: The window of g1's reptation regime, fixed before looking: from this many tau_e to this fraction of tau_1.
@@ -518,17 +535,19 @@ def write_markdown(path, args, results, summary, scene):
               "G(t) averaged over 3 tau_e <= t <= tau_d/3 (error: the mean of the lags' errors, an upper bound), and the Rouse "
               "G(t) of the same chains over the same lags. Flatness: the slope ln(G_2/G_1)/ln(t_2/t_1) between the "
               "window's two halves (G_k their mean G, t_k the geometric mean of their lags; error from the halves' errors, "
-              "an upper bound): a plateau has 0.", "",
-              "| Nb | window [ns] | G [MPa] | Rouse G [MPa] | excess | slope of G | Rouse's slope |",
-              "|---|---|---|---|---|---|---|"]
+              "an upper bound): a plateau has 0. Network: xi kT/V, the modulus of the springs' phantom network if they "
+              "neither slid nor were renewed (xi = M - n_chains + 1, the cycle rank; docs/theory-slip-springs.md section 6).", "",
+              "| Nb | window [ns] | G [MPa] | Rouse G [MPa] | excess | slope of G | Rouse's slope | network [MPa] |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in results:
         pl = summary["plateau"].get(str(r["chain_length"]))
         if pl is None:
-            lines.append(f"| {r['chain_length']} | empty (tau_d/3 < 3 tau_e) | | | | | |")
+            lines.append(f"| {r['chain_length']} | empty (tau_d/3 < 3 tau_e) | | | | | | |")
             continue
         slope = "G <= 0 in a half" if pl.get("slope") is None else f"{pl['slope'][0]:.2f} +- {pl['slope'][1]:.2f}"
+        network = "" if pl.get("network") is None else f"{pl['network'][0]:.3g} +- {pl['network'][1]:.1g}"
         lines.append(f"| {r['chain_length']} | {pl['from_ns']:.3g}-{pl['to_ns']:.3g} | {pl['G'][0]:.3g} +- {pl['G'][1]:.2g} | "
-                     f"{pl['G_rouse']:.3g} | {pl['G'][0] - pl['G_rouse']:.3g} | {slope} | {pl['rouse_slope']:.2f} |")
+                     f"{pl['G_rouse']:.3g} | {pl['G'][0] - pl['G_rouse']:.3g} | {slope} | {pl['rouse_slope']:.2f} | {network} |")
     lines += ["", "## Against experiment (polyethylene melt)", "",
               "| quantity | this model | experiment | source | |", "|---|---|---|---|---|"]
     pl = summary["plateau"].get(str(results[-1]["chain_length"]))

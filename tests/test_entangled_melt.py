@@ -124,6 +124,32 @@ def test_window_slope_and_plateau_on_known_curves():
     assert steep["slope"].error == pytest.approx(math.hypot(1 / 9, 1 / 9) / span, rel=1e-9)  # each half's e/G is 1/9
     r["tau1_ps"] = 10 * tau_e  # a chain too short for the window
     assert module.g1_window_slope(scene, r) is None
+    assert flat["network"] is None  # no springs in r
+
+
+def test_phantom_network_modulus_is_the_cycle_rank_times_kt_over_v():
+    """10 chains with 5 springs each: 50 springs close 50 - 10 + 1 = 41 independent cycles of the bead graph."""
+    module = example()
+    r = {"springs_per_chain": (5.0, 0.1), "chains": 10, "kT": 3.74, "volume_nm3": 1000.0}
+    g = module.phantom_network_modulus(r)
+    mpa_per_kj_mol_nm3 = 1e3 / 6.02214076e23 / 1e-27 / 1e6  # kJ/mol/nm^3 -> MPa, from the constants
+    assert g.value == pytest.approx(41 * 3.74 / 1000.0 * mpa_per_kj_mol_nm3, rel=1e-4)
+    assert g.error == pytest.approx(10 * 0.1 * 3.74 / 1000.0 * mpa_per_kj_mol_nm3, rel=1e-4)
+    # the cycle rank E - V + C of an explicit graph: 3 chains of 4 beads, springs (0, 4), (4, 8), (1, 9)
+    edges = [(c * 4 + k, c * 4 + k + 1) for c in range(3) for k in range(3)] + [(0, 4), (4, 8), (1, 9)]
+    parent = list(range(12))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i, j in edges:
+        parent[root(i)] = root(j)
+    components = len({root(i) for i in range(12)})
+    assert len(edges) - 12 + components == 3 - 3 + 1  # M - n_chains + 1
+    assert module.phantom_network_modulus({"springs_per_chain": (1.0, 0.0), "chains": 3, "kT": 1.0, "volume_nm3": 1.0}).value \
+        == pytest.approx(1 * module.MPA)
 
 
 def test_a_killed_run_resumes_from_its_last_save_and_ends_as_an_unkilled_one(tmp_path, monkeypatch):
