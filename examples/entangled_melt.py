@@ -348,19 +348,29 @@ def plateau(scene, r):
     window = (t >= PLATEAU_START_TAU_E * entanglement_time(scene, r)) & (t <= PLATEAU_END_TAU_D * r["tau_d_ps"][0])
     if window.sum() < 2:
         return None
+    return {**window_statistics(r, window), "network": phantom_network_modulus(r)}
+
+
+def window_statistics(r, window):
+    """G [MPa] over the lags ``window`` (a mask of r's G(t) lags): its mean, its halves' slope, and Rouse's.
+
+    Errors: each mean's is the mean of its lags' errors (an upper bound). Flatness: the slope
+    ln(G_2/G_1)/ln(t_2/t_1) between the window's halves, t_k their geometric mean lags (a plateau: 0);
+    None where a half's mean is not positive.
+    """
+    t = np.array(r["g_times_ps"])[window]
     g, e, rouse_g = (np.array(r[k])[window] * MPA for k in ("G", "G_error", "G_rouse"))
-    # flatness: the slope of ln G between the window's two halves (a plateau: 0; the Rouse chain's, beside it)
     half = len(g) // 2
     first, second = slice(0, half), slice(half, len(g))
-    span = float(np.mean(np.log(t[window][second])) - np.mean(np.log(t[window][first])))
+    span = float(np.mean(np.log(t[second])) - np.mean(np.log(t[first])))
     slope = None
     if g[first].mean() > 0 and g[second].mean() > 0:
         slope = Estimate(float(np.log(g[second].mean() / g[first].mean()) / span),
                          float(math.hypot(e[first].mean() / g[first].mean(), e[second].mean() / g[second].mean()) / span))
     return {"G": Estimate(float(g.mean()), float(e.mean())), "G_rouse": float(rouse_g.mean()),
-            "from_ns": float(t[window][0] / 1e3), "to_ns": float(t[window][-1] / 1e3), "lags": int(window.sum()),
-            "slope": slope, "rouse_slope": float(np.log(rouse_g[second].mean() / rouse_g[first].mean()) / span),
-            "network": phantom_network_modulus(r)}
+            "G_halves": [Estimate(float(g[k].mean()), float(e[k].mean())) for k in (first, second)],
+            "from_ns": float(t[0] / 1e3), "to_ns": float(t[-1] / 1e3), "lags": int(len(t)),
+            "slope": slope, "rouse_slope": float(np.log(rouse_g[second].mean() / rouse_g[first].mean()) / span)}
 
 
 def phantom_network_modulus(r):

@@ -219,3 +219,36 @@ def test_spring_density_calibration_recovers_a_linear_modulus(tmp_path):
     assert "entanglement_mass=" in (tmp_path / "out" / "spring_density.md").read_text()
     with pytest.raises(ValueError, match="fewer than two lags"):
         module.window_mean(json.loads((tmp_path / "run0" / "Nb20.json").read_text()), (1e4, 2e4))
+
+
+def test_hop_barrier_comparison_reads_each_run_and_compares_with_the_network(tmp_path):
+    """Two synthetic runs: one flat at its network's modulus, one t^(-1/2); A_0 and the kMC traffic from each run's own record."""
+    module = load_script("examples", "hop_barrier_plateau")
+    mpa = module.entangled_melt.MPA
+    t = np.geomspace(100.0, 1e6, 80)  # ps
+    chains, kT, volume, springs = 60, 3.74, 2353.0, 10.0
+    network = (chains * (springs - 1) + 1) * kT / volume  # kJ/mol/nm^3: cycle rank M - n_chains + 1
+    folders = []
+    for k, (barrier, g) in enumerate([(6.9, np.full(len(t), network)), (0.0, network * (t / 1e4) ** -0.5)]):
+        run = {"command": "python examples/entangled_melt.py" + (f" --hop-barrier {barrier}" if barrier else ""),
+               "chain_length": 40, "g_times_ps": t.tolist(), "G": g.tolist(), "G_error": (0.05 * g).tolist(),
+               "G_rouse": (0.3 * g).tolist(), "springs_per_chain": [springs, 0.0], "chains": chains, "kT": kT,
+               "volume_nm3": volume, "steps": 1000, "dt_ps": 15.84, "kmc_counts": {"hops": 1200, "created": 30, "destroyed": 50},
+               "d_cm_nm2_ps": [1e-5, 1e-6], "d_rouse_nm2_ps": 1e-4}
+        folder = tmp_path / f"run{k}"
+        folder.mkdir()
+        (folder / "Nb40.json").write_text(json.dumps(run))
+        folders.append(str(folder))
+    assert module.main([*folders, "--window", "5", "400", "--out", str(tmp_path / "out")]) == 0
+    rows = json.loads((tmp_path / "out" / "hop_barrier_plateau.json").read_text())["rows"]
+    assert [row["hop_barrier_kT"] for row in rows] == [0.0, 6.9]  # sorted by the barrier each command gave
+    steep, flat = rows
+    assert flat["network_MPa"][0] == pytest.approx(network * mpa, rel=1e-12)
+    assert flat["slope"][0] == pytest.approx(0.0, abs=1e-12) and flat["late_minus_network_sigma"] == pytest.approx(0.0, abs=1e-9)
+    assert steep["slope"][0] == pytest.approx(-0.5, abs=0.03)
+    assert flat["hops_per_spring_step"] == pytest.approx(1200 / (springs * chains * 1000))
+    assert flat["renewals_per_spring_step"] == pytest.approx(40 / (springs * chains * 1000))
+    assert flat["window_ns"][0] >= 5 and flat["window_ns"][1] <= 400
+    assert (tmp_path / "out" / "hop_barrier_plateau.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="fewer than four lags"):
+        module.main([*folders, "--window", "5", "5.01", "--out", str(tmp_path / "out")])
