@@ -339,6 +339,18 @@ def entanglement_time(scene, r) -> float:
     return r["zeta"] * r["b_nm"] ** 2 * n_e**2 / (3 * math.pi**2 * r["kT"])
 
 
+#: D_cm enters the fitted D(M) only where g3 is diffusive over D's lags: its slope there at least this.
+#: (Runs measured so far gave 1.01-1.04 or 0.55-0.83, so any threshold from 0.85 to 0.99 splits them alike.)
+DIFFUSIVE_G3_SLOPE = 0.9
+
+
+def g3_fit_slope(r) -> float:
+    """ln(g3(t2)/g3(t1))/ln(t2/t1) over the last half of the lags, where D_cm is fitted (1 where diffusive)."""
+    lags, g3 = np.array(r["lags_ps"]), np.array(r["g3"][0])
+    first = len(lags) // 2
+    return float(np.log(g3[-1] / g3[first]) / np.log(lags[-1] / lags[first]))
+
+
 def plateau(scene, r):
     """G(t) [MPa] averaged over 3 tau_e <= t <= tau_d/3, and Rouse's over the same lags; None if the window is empty.
 
@@ -426,9 +438,12 @@ def summarise(scene, results):
         out["M_e_from_plateau"] = [m_e, m_e * g.error / g.value]
     decayed = np.array([r["tau_d_reached"] for r in results])
     out["decayed_chain_lengths"] = [r["chain_length"] for r in results if r["tau_d_reached"]]
+    diffusive = np.array([g3_fit_slope(r) >= DIFFUSIVE_G3_SLOPE for r in results])
+    out["diffusive_chain_lengths"] = [r["chain_length"] for r, ok in zip(results, diffusive) if ok]
     for name, key in (("D_cm", "d_cm_nm2_ps"), ("tau_d", "tau_d_ps"), ("eta_0", "viscosity_kj_mol_nm3_ps")):
-        # tau_d and eta_0 are integrals cut where the run ended when the correlation had not decayed: lower bounds, not fitted
-        use = np.ones(len(results), dtype=bool) if name == "D_cm" else decayed
+        # tau_d and eta_0 are integrals cut where the run ended when the correlation had not decayed: lower bounds, not fitted;
+        # a D_cm from a g3 not yet diffusive is not the diffusion coefficient: not fitted either
+        use = diffusive if name == "D_cm" else decayed
         y = np.array([r[key][0] for r in results])[use]
         e = np.array([r[key][1] for r in results])[use]
         if len(y) >= 2 and np.all(y > 0) and np.all(e > 0):
@@ -508,22 +523,25 @@ def write_markdown(path, args, results, summary, scene):
         f"NVT, one run per chain length, seed {args.seed} + Nb. Slip-springs: "
         f"{scene.slip_springs.describe() if r0.get('slip_springs', True) else 'none (--no-slip-springs; dt of the model with them)'}.",
         "",
-        "| Nb | M [g/mol] | chains | box [nm] | springs/chain (target) | run [tau_1] | D_cm/D_Rouse | tau_d [ns] | tau_d/Rouse | eta_0 [Pa s] | eta_0/Rouse |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| Nb | M [g/mol] | chains | box [nm] | springs/chain (target) | run [tau_1] | D_cm/D_Rouse | g3's slope (D's lags) | tau_d [ns] | tau_d/Rouse | eta_0 [Pa s] | eta_0/Rouse |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         s, d, td, eta = r["springs_per_chain"], r["d_cm_nm2_ps"], r["tau_d_ps"], r["viscosity_kj_mol_nm3_ps"]
         lines.append(
             f"| {r['chain_length']} | {r['molar_mass']:.0f} | {r['chains']} | {r['box_nm']:.3g} | {s[0]:.2f} +- {s[1]:.2f} "
             f"({r['target_springs_per_chain']:.2f}) | {r['steps'] * r['dt_ps'] / r['tau1_ps']:.2g} | "
-            f"{d[0] / r['d_rouse_nm2_ps']:.3f} +- {d[1] / r['d_rouse_nm2_ps']:.3f} | {td[0] / 1e3:.4g} +- {td[1] / 1e3:.2g}"
+            f"{d[0] / r['d_rouse_nm2_ps']:.3f} +- {d[1] / r['d_rouse_nm2_ps']:.3f} | {g3_fit_slope(r):.2f} | {td[0] / 1e3:.4g} +- {td[1] / 1e3:.2g}"
             f"{'' if r['tau_d_reached'] else ' (not decayed)'} | {td[0] / r['tau_d_rouse_ps']:.3f} +- {td[1] / r['tau_d_rouse_ps']:.3f} | "
             f"{eta[0] * 1.6605e-6:.3g} +- {eta[1] * 1.6605e-6:.2g} | {eta[0] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} +- "
             f"{eta[1] / r['rouse_viscosity_kj_mol_nm3_ps']:.2f} |")
     lines += ["", "Power laws, weighted least squares in logs (error from the fit). tau_d and eta_0 are fitted only over the chain "
               f"lengths whose end-to-end correlation fell below 0.05 within half the run ({summary['decayed_chain_lengths']}); "
               "elsewhere the integrals stop where the run did and are lower bounds. D_cm is the slope of g3 over the last half "
-              "of the lags used; where that lies before tau_d, g3 is not yet diffusive there and D_cm is biased low.", ""]
+              "of the lags used; where g3 is not yet diffusive there (its log-slope over those lags, in the table, below "
+              f"{DIFFUSIVE_G3_SLOPE:g}) D_cm is not yet the diffusion coefficient (g3 is still sub-diffusive there) "
+              "and is not fitted: D_cm is fitted over "
+              f"{summary['diffusive_chain_lengths']}.", ""]
     for name, theory in (("D_cm", "Rouse -1, reptation -2"), ("tau_d", "Rouse 2, reptation 3-3.4"),
                          ("eta_0", "Rouse 1, reptation 3-3.4")):
         parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in

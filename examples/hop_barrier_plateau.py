@@ -66,6 +66,7 @@ def compare(runs: list[dict], window_ns) -> list[dict]:
             "renewals_per_spring_step": 0.5 * (counts["created"] + counts["destroyed"]) * per_spring_step,
             "springs_per_chain": r["springs_per_chain"], "d_cm_over_rouse": [r["d_cm_nm2_ps"][0] / r["d_rouse_nm2_ps"],
                                                                             r["d_cm_nm2_ps"][1] / r["d_rouse_nm2_ps"]],
+            "g3_slope": entangled_melt.g3_fit_slope(r),
             "run_ns": r["steps"] * r["dt_ps"] / 1e3, "G": pair(stats["G"]), "G_halves": [pair(h) for h in stats["G_halves"]],
             "slope": None if stats["slope"] is None else pair(stats["slope"]), "rouse_slope": stats["rouse_slope"],
             "window_ns": [stats["from_ns"], stats["to_ns"]], "network_MPa": pair(network),
@@ -103,17 +104,18 @@ def markdown(rows, command) -> str:
         f"Window {rows[0]['window_ns'][0]:.3g}-{rows[0]['window_ns'][1]:.3g} ns for every run. G: its mean over the window and"
         " over each half (errors: the mean of the lags' errors, an upper bound); slope: ln(G_2/G_1)/ln(t_2/t_1) between"
         " the halves (a plateau 0); network: xi kT/V, the springs' phantom-network modulus if they neither slid nor were"
-        " renewed; last column: (G_2 - network)/error.", "",
-        "| A_0 [kT] | run [us] | hops per spring per step | renewals per spring per step | D_cm/D_Rouse | G [MPa] | G_1 [MPa] | G_2 [MPa] "
+        " renewed; last column: (G_2 - network)/error. D_cm is the diffusion coefficient only where g3's log-slope over"
+        " its lags is near 1 (entangled_melt.DIFFUSIVE_G3_SLOPE); below, g3 is still sub-diffusive.", "",
+        "| A_0 [kT] | run [us] | hops per spring per step | renewals per spring per step | D_cm/D_Rouse | g3's slope | G [MPa] | G_1 [MPa] | G_2 [MPa] "
         "| slope | Rouse's slope | network [MPa] | (G_2 - network)/error |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         (g1, e1), (g2, e2) = row["G_halves"]
         slope = "" if row["slope"] is None else f"{row['slope'][0]:.2f} +- {row['slope'][1]:.2f}"
         lines.append(
             f"| {row['hop_barrier_kT']:.3g} | {row['run_ns'] / 1e3:.3g} | {row['hops_per_spring_step']:.3g} | "
-            f"{row['renewals_per_spring_step']:.2g} | {row['d_cm_over_rouse'][0]:.3f} +- {row['d_cm_over_rouse'][1]:.3f} | "
+            f"{row['renewals_per_spring_step']:.2g} | {row['d_cm_over_rouse'][0]:.3f} +- {row['d_cm_over_rouse'][1]:.3f} | {row['g3_slope']:.2f} | "
             f"{row['G'][0]:.3g} +- {row['G'][1]:.2g} | {g1:.3g} +- {e1:.2g} | {g2:.3g} +- {e2:.2g} | {slope} | "
             f"{row['rouse_slope']:.2f} | {row['network_MPa'][0]:.3g} +- {row['network_MPa'][1]:.1g} | {row['late_minus_network_sigma']:.1f} |"
         )

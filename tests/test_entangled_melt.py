@@ -234,7 +234,7 @@ def test_hop_barrier_comparison_reads_each_run_and_compares_with_the_network(tmp
                "chain_length": 40, "g_times_ps": t.tolist(), "G": g.tolist(), "G_error": (0.05 * g).tolist(),
                "G_rouse": (0.3 * g).tolist(), "springs_per_chain": [springs, 0.0], "chains": chains, "kT": kT,
                "volume_nm3": volume, "steps": 1000, "dt_ps": 15.84, "kmc_counts": {"hops": 1200, "created": 30, "destroyed": 50},
-               "d_cm_nm2_ps": [1e-5, 1e-6], "d_rouse_nm2_ps": 1e-4}
+               "d_cm_nm2_ps": [1e-5, 1e-6], "d_rouse_nm2_ps": 1e-4, "lags_ps": t.tolist(), "g3": [(6e-5 * t).tolist(), None]}
         folder = tmp_path / f"run{k}"
         folder.mkdir()
         (folder / "Nb40.json").write_text(json.dumps(run))
@@ -249,6 +249,30 @@ def test_hop_barrier_comparison_reads_each_run_and_compares_with_the_network(tmp
     assert flat["hops_per_spring_step"] == pytest.approx(1200 / (springs * chains * 1000))
     assert flat["renewals_per_spring_step"] == pytest.approx(40 / (springs * chains * 1000))
     assert flat["window_ns"][0] >= 5 and flat["window_ns"][1] <= 400
+    assert flat["g3_slope"] == pytest.approx(1.0, abs=1e-12)
     assert (tmp_path / "out" / "hop_barrier_plateau.png").stat().st_size > 0
     with pytest.raises(ValueError, match="fewer than four lags"):
         module.main([*folders, "--window", "5", "5.01", "--out", str(tmp_path / "out")])
+
+
+def test_d_cm_is_fitted_only_where_g3_is_diffusive():
+    """g3 = 6 D t at three lengths with D ~ M^-1 and a fourth whose g3 ~ t^0.6: the fit keeps the three and returns -1."""
+    module, scene = example(), entangled_polyethylene()
+    lags = np.arange(1, 401) * 100.0  # ps
+    t = np.geomspace(100.0, 4e4, 30)
+    results = []
+    for nb, power in ((5, 1.0), (10, 1.0), (20, 1.0), (40, 0.6)):
+        d = 1e-3 / nb
+        g3 = 6 * d * lags**power
+        results.append({
+            "chain_length": nb, "molar_mass": 448.9 * nb, "lags_ps": lags, "g3": (g3, 0.01 * g3),
+            "g1": (g3, 0.01 * g3), "g1_rouse": g3, "tau1_ps": 1e3 * nb**2, "zeta": 2.0e4, "b_nm": 2.32, "kT": 3.74,
+            "d_cm_nm2_ps": [d if power == 1.0 else 0.01 * d, 0.01 * d], "tau_d_ps": [1e3, 10.0], "tau_d_reached": False,
+            "viscosity_kj_mol_nm3_ps": [1.0, 0.1], "g_times_ps": t, "G": np.full(len(t), 0.5), "G_error": np.full(len(t), 0.05),
+            "G_rouse": np.full(len(t), 0.2), "springs_per_chain": (0.0, 0.0), "chains": 10, "volume_nm3": 1e3,
+        })  # fmt: skip
+    assert module.g3_fit_slope(results[0]) == pytest.approx(1.0, abs=1e-12)
+    assert module.g3_fit_slope(results[-1]) == pytest.approx(0.6, abs=1e-12)
+    summary = module.summarise(scene, results)
+    assert summary["diffusive_chain_lengths"] == [5, 10, 20]
+    assert summary["D_cm_exponent_all"][0] == pytest.approx(-1.0, abs=1e-9)  # the sub-diffusive run's D (100x low) left out
