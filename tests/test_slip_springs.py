@@ -287,6 +287,19 @@ def test_resume_is_bit_for_bit_with_slip_springs(tmp_path):
     assert np.array_equal(positions, again_positions)
 
 
+def test_a_checkpoint_restores_the_springs_but_not_the_hop_rate(tmp_path):
+    """The hop rate is the loading Simulation's own setting (here 100x lower), not the writer's: a checkpoint holds state."""
+    model, dynamics, first = _simulation()
+    path = tmp_path / "c.chk"
+    _run_from(first, model, dynamics, 30, checkpoint=path, checkpoint_interval=30)
+    written = ss.live_springs(first).hop_rate(first)
+    slow = SlipSprings(mean_square_length=4.0 * u.nanometer**2, hop_interval=5, hop_rate=0.01 * written / u.picosecond)
+    _, _, second = _simulation(term=slow, seed=99)
+    assert load_checkpoint(second, path) == 30
+    assert np.array_equal(slip_spring_pairs(second), slip_spring_pairs(first))
+    assert ss.live_springs(second).hop_rate(second) == pytest.approx(0.01 * written, rel=1e-12)
+
+
 def test_two_simulations_of_one_model_checkpoint_their_own_springs(tmp_path):
     """One term built into two live Systems: each checkpoint holds its own System's springs, not the last built."""
     model, dynamics, first = _simulation()

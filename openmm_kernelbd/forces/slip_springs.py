@@ -296,9 +296,12 @@ class Springs:
                 "counts": dict(self.counts), "nu": self.nu}
 
     def restore(self, state: dict) -> None:
+        # The state only: the hop rate is a setting of the term this Simulation was built with (or,
+        # by default, of its integrator), like every other parameter. Taking the saved "nu" made a
+        # checkpoint silently override a Simulation's own SlipSprings(hop_rate=...).
         self.pairs = np.asarray(state["pairs"], dtype=np.int64).reshape(-1, 2)
         self.rng.bit_generator.state = state["rng"]
-        self.started, self.counts, self.nu = state["started"], dict(state["counts"]), state["nu"]
+        self.started, self.counts = state["started"], dict(state["counts"])
 
 
 class SpringComputation:
