@@ -276,3 +276,27 @@ def test_d_cm_is_fitted_only_where_g3_is_diffusive():
     summary = module.summarise(scene, results)
     assert summary["diffusive_chain_lengths"] == [5, 10, 20]
     assert summary["D_cm_exponent_all"][0] == pytest.approx(-1.0, abs=1e-9)  # the sub-diffusive run's D (100x low) left out
+
+
+def test_frozen_network_modulus_of_springs_in_series_round_the_box():
+    """Two beads joined twice, once directly and once through the periodic image along x: springs in series
+    round the box, so a shear with gradient x costs k1 k2/(k1 + k2) (gamma L)^2 / 2, G_x = L^2 k1 k2/(k1 + k2)/V."""
+    module = load_script("examples", "frozen_network")
+    box, k1, k2 = 5.0, 2.0, 3.0
+    i, j = np.array([0, 1]), np.array([1, 0])
+    k = np.array([k1, k2])
+    image = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    g = module.exact_modulus(2, box, i, j, k, image)
+    assert g[0] == pytest.approx(box**2 * k1 * k2 / (k1 + k2) / box**3, rel=1e-12)
+    assert g[1] == pytest.approx(0.0, abs=1e-12) and g[2] == pytest.approx(0.0, abs=1e-12)  # no winding along y, z
+
+
+def test_frozen_network_quick(tmp_path):
+    """--quick: the three routes run, and frozen springs do not move (the loading Simulation's own hop rate)."""
+    module = load_script("examples", "frozen_network")
+    assert module.main(["--quick", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "frozen_network.json").read_text())
+    assert result["kmc_moves_while_frozen"] == 0 and result["springs"] > 0
+    assert len(result["exact_modulus_MPa"]) == 3 and all(v > 0 for v in result["exact_modulus_MPa"])
+    assert result["harmonic_late_MPa"] is not None and result["model_late_MPa"] is not None
+    assert (tmp_path / "frozen_network.png").exists()
