@@ -63,12 +63,14 @@ def parse(argv=None):
     parser.add_argument("--chain-length", type=int, default=40)
     parser.add_argument("--beads", type=int, default=2400)
     parser.add_argument("--equilibration", type=int, default=20000, help="steps with moving springs first")
+    parser.add_argument("--harmonic-burn", type=int, default=20000,
+                        help="BD steps of the harmonic network run and discarded first (it relaxes from the melt's structure)")
     parser.add_argument("--harmonic-steps", type=int, default=400000, help="BD steps of the harmonic network")
     parser.add_argument("--model-steps", type=int, default=150000, help="BD steps of the full model, springs frozen")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     if args.quick:
-        args.chain_length, args.beads, args.equilibration, args.harmonic_steps, args.model_steps = 10, 400, 200, 1600, 1600
+        args.chain_length, args.beads, args.equilibration, args.harmonic_burn, args.harmonic_steps, args.model_steps = 10, 400, 200, 200, 1600, 1600
     return args
 
 
@@ -111,7 +113,7 @@ def tensor_components(tensor):
     return tensor[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
 
 
-def harmonic_bd(positions, box, i, j, k, mass, melt_integrator, steps, seed):
+def harmonic_bd(positions, box, i, j, k, mass, melt_integrator, burn, steps, seed):
     """Route 2: the bonds and springs alone in a BrownianIntegrator like the melt's; its stress correlators."""
     system = openmm.System()
     for _ in range(len(positions)):
@@ -127,6 +129,7 @@ def harmonic_bd(positions, box, i, j, k, mass, melt_integrator, steps, seed):
     integrator.setRandomNumberSeed(seed)
     context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("CPU"), {"Threads": "1"})
     context.setPositions(positions)
+    integrator.step(burn)  # without the EoS the network's own equilibrium differs from the melt's structure
     kT = (unit.MOLAR_GAS_CONSTANT_R * temperature).value_in_unit(unit.kilojoule_per_mole)
     correlators, block = [], max(16, steps // INTERVAL // BLOCKS)
     for _ in range(steps // INTERVAL):
@@ -172,7 +175,8 @@ def main(argv=None) -> int:
     record = {"springs_per_chain": [len(pairs) / chains, 0.0], "chains": chains, "kT": kT, "volume_nm3": volume}
     cycle_rank = entangled_melt.phantom_network_modulus(record)
     # 2. the harmonic network alone
-    harmonic = harmonic_bd(positions, box, i, j, k, moving.system.getParticleMass(0), moving.integrator, args.harmonic_steps, args.seed)
+    harmonic = harmonic_bd(positions, box, i, j, k, moving.system.getParticleMass(0), moving.integrator, args.harmonic_burn,
+                           args.harmonic_steps, args.seed)
     temperature = scene.model.fluid.temperature
     g_harmonic = curve(stress_relaxation(harmonic, INTERVAL * dynamics.timestep, volume * unit.nanometer**3, temperature, blocks=BLOCKS))
     # 3. the full model, springs frozen, from the same state (positions and springs as they were)
@@ -193,7 +197,8 @@ def main(argv=None) -> int:
         "exact_modulus_MPa": exact.tolist(), "cycle_rank_modulus_MPa": [cycle_rank.value, cycle_rank.error],
         "late_from_ns": late_from, "harmonic": g_harmonic, "model": g_model,
         "harmonic_late_MPa": late_level(g_harmonic, late_from), "model_late_MPa": late_level(g_model, late_from),
-        "steps": {"equilibration": args.equilibration, "harmonic": args.harmonic_steps, "model": args.model_steps},
+        "steps": {"equilibration": args.equilibration, "harmonic_burn": args.harmonic_burn, "harmonic": args.harmonic_steps,
+                  "model": args.model_steps},
     }  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "frozen_network.json").write_text(json.dumps(result, indent=1))
@@ -216,7 +221,7 @@ def markdown(r) -> str:
         "| route | G [MPa] |", "|---|---|",
         f"| exact modulus of the harmonic network, gradient x, y, z | {', '.join(f'{v:.3g}' for v in r['exact_modulus_MPa'])} |",
         f"| cycle rank xi kT/V | {r['cycle_rank_modulus_MPa'][0]:.3g} |",
-        f"| harmonic network alone, BD ({r['steps']['harmonic']} steps): G(t) over t >= {r['late_from_ns']:.3g} ns | {level(r['harmonic_late_MPa'])} |",
+        f"| harmonic network alone, BD ({r['steps']['harmonic']} steps after {r['steps']['harmonic_burn']}): G(t) over t >= {r['late_from_ns']:.3g} ns | {level(r['harmonic_late_MPa'])} |",
         f"| the full model, springs frozen ({r['steps']['model']} steps): G(t) over t >= {r['late_from_ns']:.3g} ns | {level(r['model_late_MPa'])} |",
         "", "Errors of the G(t) levels: the mean of the lags' block errors (an upper bound on the mean's, lags being correlated); "
         "a frozen network is one sample of its frozen-in stress, so a single network scatters about the modulus by more than "
