@@ -52,6 +52,7 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 jit = numba.njit(fastmath=PAIR_FASTMATH)
 
 
+# A copy of cell_pass.horner that numba inlines (inline="always"): the trial keeps its pair loops free of calls.
 @numba.njit(inline="always", fastmath=PAIR_FASTMATH)
 def _horner(coefficients, r):
     value = coefficients[-1]
