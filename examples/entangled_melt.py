@@ -340,7 +340,8 @@ def entanglement_time(scene, r) -> float:
 
 
 #: D_cm enters the fitted D(M) only where g3 is diffusive over D's lags: its slope there at least this.
-#: (Runs measured so far gave 1.01-1.04 or 0.55-0.83, so any threshold from 0.85 to 0.99 splits them alike.)
+#: (The runs in docs/rheology/entangled gave 0.92-1.04 with the defaults and 0.47-0.85 with a barrier or denser
+#: springs: any threshold above 0.85 and up to 0.92 splits them alike.)
 DIFFUSIVE_G3_SLOPE = 0.9
 
 
@@ -538,9 +539,8 @@ def write_markdown(path, args, results, summary, scene):
     lines += ["", "Power laws, weighted least squares in logs (error from the fit). tau_d and eta_0 are fitted only over the chain "
               f"lengths whose end-to-end correlation fell below 0.05 within half the run ({summary['decayed_chain_lengths']}); "
               "elsewhere the integrals stop where the run did and are lower bounds. D_cm is the slope of g3 over the last half "
-              "of the lags used; where g3 is not yet diffusive there (its log-slope over those lags, in the table, below "
-              f"{DIFFUSIVE_G3_SLOPE:g}) D_cm is not yet the diffusion coefficient (g3 is still sub-diffusive there) "
-              "and is not fitted: D_cm is fitted over "
+              f"of the lags used; where g3's log-slope over those lags (in the table) is below {DIFFUSIVE_G3_SLOPE:g}, g3 is "
+              "still sub-diffusive there, so D_cm is not yet the diffusion coefficient and is not fitted: D_cm is fitted over "
               f"{summary['diffusive_chain_lengths']}.", ""]
     for name, theory in (("D_cm", "Rouse -1, reptation -2"), ("tau_d", "Rouse 2, reptation 3-3.4"),
                          ("eta_0", "Rouse 1, reptation 3-3.4")):
