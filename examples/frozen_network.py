@@ -29,7 +29,6 @@ Writes ``frozen_network.md``, ``.json`` and ``.png`` to ``--out``.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path

@@ -293,12 +293,12 @@ class Springs:
 
     def state(self) -> dict:
         return {"pairs": self.pairs.copy(), "rng": self.rng.bit_generator.state, "started": self.started,
-                "counts": dict(self.counts), "nu": self.nu}
+                "counts": dict(self.counts)}
 
     def restore(self, state: dict) -> None:
         # The state only: the hop rate is a setting of the term this Simulation was built with (or,
-        # by default, of its integrator), like every other parameter. Taking the saved "nu" made a
-        # checkpoint silently override a Simulation's own SlipSprings(hop_rate=...).
+        # by default, of its integrator), like every other parameter. Checkpoints written before this
+        # carry a "nu"; taking it made them silently override a Simulation's own SlipSprings(hop_rate=...).
         self.pairs = np.asarray(state["pairs"], dtype=np.int64).reshape(-1, 2)
         self.rng.bit_generator.state = state["rng"]
         self.started, self.counts = state["started"], dict(state["counts"])
