@@ -447,3 +447,29 @@ def test_a_spring_stretched_past_half_the_box_keeps_its_image():
     springs.pairs, springs.reference = pairs.copy(), np.array([[4.9, 0.0, 0.0]])
     springs.kmc_step(x, box, 1e-6)
     np.testing.assert_allclose(springs.reference, [[6.0, 0.0, 0.0]])
+
+
+def test_springs_follow_their_image_without_kmc_steps():
+    """A run of plain evaluations (no runner, so no kMC step) moves one bead 1.5 box edges along x in steps of
+    0.2 nm: every spring on it must come along (its vector grows by the bead's shift), not jump to the nearer
+    image once the shift passes half an edge. Fails with the springs followed at kMC steps only (checked)."""
+    model, _, simulation = _simulation()
+    springs = model.slip_springs._springs_of(build_of(simulation))
+    context = simulation.context
+    context.getState(getEnergy=True)  # the first evaluation draws the springs
+    assert len(springs.pairs) > 0
+    box = np.diag(context.getState().getPeriodicBoxVectors(asNumpy=True).value_in_unit(u.nanometer))
+    x = context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(u.nanometer)
+    edge = box[0]
+    start = ss.spring_vectors(springs.pairs, springs.reference, x, box)
+    bead = int(springs.pairs[0, 0])
+    sign = (springs.pairs[:, 0] == bead).astype(float) - (springs.pairs[:, 1] == bead)
+    steps = int(np.ceil(1.5 * edge / 0.2))
+    for _ in range(steps):
+        x[bead, 0] += 0.2
+        context.setPositions(x * u.nanometer)
+        context.getState(getEnergy=True)
+    expected = start + np.outer(sign, [0.2 * steps, 0.0, 0.0])
+    np.testing.assert_allclose(springs.reference, expected, atol=1e-9)
+    energy, _ = ss.spring_energy_and_forces(springs.pairs, x, box, springs.k, springs.reference)
+    assert energy == pytest.approx(0.5 * springs.k * float(np.einsum("pa,pa->", expected, expected)), rel=1e-12)

@@ -247,7 +247,8 @@ class Springs:
         self.activity = term.activity_for(build)
         self.nu = term.hop_rate
         self.pairs = np.empty((0, 2), dtype=np.int64)
-        #: (M, 3) each spring's vector x_i - x_j [nm] at its last kMC step: the image it follows (``spring_vectors``)
+        #: (M, 3) each spring's vector x_i - x_j [nm] at its last force evaluation or kMC step: the image it
+        #: follows (``spring_vectors``)
         self.reference = np.empty((0, 3))
         self.rng = np.random.default_rng(term.seed)
         self.started = False
@@ -350,6 +351,10 @@ class SpringComputation:
             raise RuntimeError("the slip-springs of this Context are gone (their System's term was garbage-collected)")
         if not springs.started:
             springs.start(positions, box)
+        # follow each spring at every evaluation, not only at kMC steps: plain simulation.step calls (no
+        # runner, so no kMC) would otherwise let a spring drift from its last kMC vector until the nearest
+        # image is another one. The image chosen is the same, so the energy and forces are unchanged.
+        springs.reference = spring_vectors(springs.pairs, springs.reference, positions, box)
         return spring_energy_and_forces(springs.pairs, positions, box, self.k, springs.reference)
 
 
