@@ -406,6 +406,26 @@ def phantom_network_modulus(r):
     return Estimate(float((r["chains"] * (springs - 1) + 1) * scale), float(r["chains"] * springs_err * scale))
 
 
+def spring_renewal(r):
+    """The springs' traffic against their reptation along the chains (docs/theory-slip-springs.md section 5, eq. 9).
+
+    h: hops per spring per step; tau_s = 4 N^2/(pi^2 h) steps, the time on which a spring end diffusing along
+    its chain with D_s = h/4 beads^2 per step forgets where it was; the mean lifetime is the springs' number over
+    their destruction rate (short-lived springs born near chain ends weigh in it, so it grows as N, not N^2).
+    None without springs.
+    """
+    springs = r.get("springs_per_chain", (0.0, 0.0))[0] * r["chains"]
+    counts = r.get("kmc_counts")
+    if springs <= 0 or not counts or counts["hops"] == 0:
+        return None
+    h = counts["hops"] / (springs * r["steps"])
+    tau_s_ps = 4.0 * r["chain_length"] ** 2 / (math.pi**2 * h) * r["dt_ps"]
+    lifetime_ps = springs * r["steps"] / max(counts["destroyed"], 1) * r["dt_ps"]
+    return {"hops_per_spring_step": h, "tau_s_ps": tau_s_ps, "tau_s_over_tau1": tau_s_ps / r["tau1_ps"],
+            "tau_d_over_tau_s": r["tau_d_ps"][0] / tau_s_ps, "mean_lifetime_ps": lifetime_ps,
+            "destroyed": counts["destroyed"]}
+
+
 #: The window of g1's reptation regime, fixed before looking: from this many tau_e to this fraction of tau_1.
 G1_WINDOW_TAU_E, G1_WINDOW_TAU_1 = 10.0, 1.0 / 3.0
 
@@ -432,7 +452,8 @@ def summarise(scene, results):
     m = np.array([r["molar_mass"] for r in results])
     out = {"molar_mass": m.tolist(), "tau_e_ps": entanglement_time(scene, results[0]),
            "plateau": {str(r["chain_length"]): _plain(plateau(scene, r)) for r in results},
-           "g1_window": {str(r["chain_length"]): g1_window_slope(scene, r) for r in results}}
+           "g1_window": {str(r["chain_length"]): g1_window_slope(scene, r) for r in results},
+           "spring_renewal": {str(r["chain_length"]): spring_renewal(r) for r in results}}
     longest = plateau(scene, results[-1])
     if longest is not None:
         # M_e from the plateau, as Fetters et al. define it: G_N^0 = (4/5) rho R T / M_e
@@ -546,11 +567,29 @@ def write_markdown(path, args, results, summary, scene):
               f"of the lags used; where g3's log-slope over those lags (in the table) is below {DIFFUSIVE_G3_SLOPE:g}, g3 is "
               "still sub-diffusive there, so D_cm is not yet the diffusion coefficient and is not fitted: D_cm is fitted over "
               f"{summary['diffusive_chain_lengths']}.", ""]
-    for name, theory in (("D_cm", "Rouse -1, reptation -2"), ("tau_d", "Rouse 2, reptation 3-3.4"),
-                         ("eta_0", "Rouse 1, reptation 3-3.4")):
+    for name, theory in (("D_cm", "Rouse -1, reptation -2, transient network -1"),
+                         ("tau_d", "Rouse 2, reptation 3-3.4, transient network 2"),
+                         ("eta_0", "Rouse 1, reptation 3-3.4, transient network 2")):
         parts = [f"{label} {summary[key][0]:.2f} +- {summary[key][1]:.2f}" for key, label in
                  ((f"{name}_exponent_all", "all lengths"), (f"{name}_exponent_longest3", "longest three")) if key in summary]
         lines.append(f"- {name} ~ M^a: " + "; ".join(parts) + f" ({theory}).")
+    renewal = [(r, summary["spring_renewal"].get(str(r["chain_length"]))) for r in results]
+    if any(row is not None for _, row in renewal):
+        lines += ["", "The transient network's exponents are the prediction of docs/theory-slip-springs.md section 5 for "
+                  "tau_s >> tau_1 (below), where springs reptate along their chains at a rate that does not depend on N.",
+                  "", "## The springs' renewal against their reptation along the chains (theory section 5, eq. 9)", "",
+                  "h: hops per spring per step; tau_s = 4 N^2/(pi^2 h) dt, the time a spring end diffusing along its "
+                  "chain with D_s = h/4 beads^2 per step takes to forget where it was; tau_s/tau_1 is predicted to be one "
+                  "number for all chain lengths. Mean lifetime: the springs' number over their destruction rate (short-lived "
+                  "springs born near chain ends weigh in it).", "",
+                  "| Nb | h | tau_s [ns] | tau_s/tau_1 | tau_d/tau_s | mean lifetime [ns] | springs destroyed |",
+                  "|---|---|---|---|---|---|---|"]
+        for r, row in renewal:
+            if row is not None:
+                lines.append(f"| {r['chain_length']} | {row['hops_per_spring_step']:.3g} | {row['tau_s_ps'] / 1e3:.3g} | "
+                             f"{row['tau_s_over_tau1']:.3g} | {row['tau_d_over_tau_s']:.3g}"
+                             f"{'' if r['tau_d_reached'] else ' (tau_d a lower bound)'} | {row['mean_lifetime_ps'] / 1e3:.3g} | "
+                             f"{row['destroyed']} |")
     lines += ["", f"## g1 between {G1_WINDOW_TAU_E:g} tau_e and tau_1/{1 / G1_WINDOW_TAU_1:g} (the window fixed in advance)", "",
               "Mean slope d ln g1/d ln t over the window; error from the groups of chains, the two ends taken as independent "
               "(an upper bound). Doi-Edwards: 1/4 between tau_e and the Rouse time; Rouse: 1/2.", "",
@@ -599,8 +638,9 @@ def write_markdown(path, args, results, summary, scene):
               "4524, 2017) are not in this repository and were not found by its literature search: not compared. "
               "Absolute D and eta_0 are not compared either: they scale with the scene's monomer friction, which the paper "
               "sets for its own purpose (Table 1), not from these measurements."]
-    lines += ["", "Beside this folder's runs, the same example wrote `without/` (`--no-slip-springs`: the same melt and "
-              "time step without them) and `twice_the_springs/` (`--entanglement-mass 414`), each with its own results.md."]
+    lines += ["", "`docs/rheology/entangled/without/` holds the same melt and time step without slip-springs "
+              "(`--no-slip-springs`), `docs/rheology/entangled/minimum_image/` the runs made while springs were measured as "
+              "the minimum image, each with its own results.md."]
     lines += ["", "![G(t), G', G''](gt.png)", "", "![g1 and its local slope](g1.png)", "", "![D, tau_d, eta_0 against M](d_of_m.png)", ""]
     path.write_text("\n".join(lines) + "\n")
 

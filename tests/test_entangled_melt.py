@@ -127,6 +127,20 @@ def test_window_slope_and_plateau_on_known_curves():
     assert flat["network"] is None  # no springs in r
 
 
+def test_spring_renewal_by_hand():
+    """6 springs over 1000 steps making 600 hops: h = 0.1 per spring per step, D_s = 0.025 beads^2 per step, and on a
+    chain of 10 beads tau_s = 100/(pi^2 0.025) = 405.3 steps; 20 destroyed: a mean lifetime of 6000/20 = 300 steps."""
+    module = example()
+    r = {"springs_per_chain": (3.0, 0.1), "chains": 2, "steps": 1000, "dt_ps": 2.0, "chain_length": 10, "tau1_ps": 100.0,
+         "tau_d_ps": (1621.2, 10.0), "kmc_counts": {"hops": 600, "created": 20, "destroyed": 20, "capped": 0}}
+    row = module.spring_renewal(r)
+    assert row["hops_per_spring_step"] == pytest.approx(0.1)
+    assert row["tau_s_ps"] == pytest.approx(2.0 * 100.0 / (math.pi**2 * 0.025))
+    assert row["tau_s_over_tau1"] == pytest.approx(row["tau_s_ps"] / 100.0) and row["tau_d_over_tau_s"] == pytest.approx(2.0, rel=1e-3)
+    assert row["mean_lifetime_ps"] == pytest.approx(600.0)
+    assert module.spring_renewal({**r, "springs_per_chain": (0.0, 0.0)}) is None
+
+
 def test_phantom_network_modulus_is_the_cycle_rank_times_kt_over_v():
     """10 chains with 5 springs each: 50 springs close 50 - 10 + 1 = 41 independent cycles of the bead graph."""
     module = example()
