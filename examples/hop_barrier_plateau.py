@@ -8,9 +8,9 @@ as in the example's plateau table, whose window moves with tau_d), and the modul
 xi kT/V that the springs would give as a phantom network if they neither slid nor were
 renewed (``entangled_melt.phantom_network_modulus``)::
 
-    python examples/hop_barrier_plateau.py --chain-length 40 --out docs/rheology/entangled \\
-        docs/rheology/entangled docs/rheology/entangled/hop_barrier_2.3 \\
-        docs/rheology/entangled/hop_barrier_4.6 docs/rheology/entangled/hop_barrier_6.9
+    python examples/hop_barrier_plateau.py --chain-length 40 --out docs/rheology/entangled/minimum_image \\
+        docs/rheology/entangled/minimum_image docs/rheology/entangled/minimum_image/hop_barrier_2.3 \\
+        docs/rheology/entangled/minimum_image/hop_barrier_4.6 docs/rheology/entangled/minimum_image/hop_barrier_6.9
 
 Writes ``hop_barrier_plateau.md``, ``.json`` and ``.png`` to ``--out``.
 """

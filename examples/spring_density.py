@@ -10,7 +10,7 @@ would make that G equal a target modulus (``--target``, MPa; default polyethylen
 is not a plateau (the example's table gives its slope): this calibrates the level only::
 
     python examples/spring_density.py --chain-length 20 --out docs/rheology/entangled \\
-        docs/rheology/entangled docs/rheology/entangled/twice_the_springs \\
+        docs/rheology/entangled docs/rheology/entangled/entanglement_mass_414 \\
         docs/rheology/entangled/entanglement_mass_276 docs/rheology/entangled/entanglement_mass_207
 
 Writes ``spring_density.md`` and ``spring_density.json`` to ``--out``.

@@ -2,7 +2,7 @@
 
 Green-Kubo G(t) of the Nb = 40 melt (examples/entangled_melt.py) carries errors of 15-25 %
 past 100 ns however long the run, which cannot tell a plateau from a slow decay
-(docs/rheology/entangled/hop_barrier_plateau.md). A step strain
+(docs/rheology/entangled/minimum_image/hop_barrier_plateau.md). A step strain
 (``openmm_kernelbd.workflows.step_strain``) measures the same G(t) from the mean response, with
 noise that falls with replicas. Each replica:
 
