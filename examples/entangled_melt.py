@@ -411,8 +411,8 @@ def spring_renewal(r):
 
     h: hops per spring per step; tau_s = 4 N^2/(pi^2 h) steps, the time on which a spring end diffusing along
     its chain with D_s = h/4 beads^2 per step forgets where it was; the mean lifetime is the springs' number over
-    their destruction rate (short-lived springs born near chain ends weigh in it, so it grows as N, not N^2).
-    None without springs.
+    their destruction rate (short-lived springs born near chain ends weigh in it, so it grows as N, not N^2),
+    None if no spring was destroyed in the run. None without springs or hops.
     """
     springs = r.get("springs_per_chain", (0.0, 0.0))[0] * r["chains"]
     counts = r.get("kmc_counts")
@@ -420,7 +420,7 @@ def spring_renewal(r):
         return None
     h = counts["hops"] / (springs * r["steps"])
     tau_s_ps = 4.0 * r["chain_length"] ** 2 / (math.pi**2 * h) * r["dt_ps"]
-    lifetime_ps = springs * r["steps"] / max(counts["destroyed"], 1) * r["dt_ps"]
+    lifetime_ps = springs * r["steps"] / counts["destroyed"] * r["dt_ps"] if counts["destroyed"] else None
     return {"hops_per_spring_step": h, "tau_s_ps": tau_s_ps, "tau_s_over_tau1": tau_s_ps / r["tau1_ps"],
             "tau_d_over_tau_s": r["tau_d_ps"][0] / tau_s_ps, "mean_lifetime_ps": lifetime_ps,
             "destroyed": counts["destroyed"]}
@@ -588,7 +588,8 @@ def write_markdown(path, args, results, summary, scene):
             if row is not None:
                 lines.append(f"| {r['chain_length']} | {row['hops_per_spring_step']:.3g} | {row['tau_s_ps'] / 1e3:.3g} | "
                              f"{row['tau_s_over_tau1']:.3g} | {row['tau_d_over_tau_s']:.3g}"
-                             f"{'' if r['tau_d_reached'] else ' (tau_d a lower bound)'} | {row['mean_lifetime_ps'] / 1e3:.3g} | "
+                             f"{'' if r['tau_d_reached'] else ' (tau_d a lower bound)'} | "
+                             f"{'longer than the run' if row['mean_lifetime_ps'] is None else format(row['mean_lifetime_ps'] / 1e3, '.3g')} | "
                              f"{row['destroyed']} |")
     lines += ["", f"## g1 between {G1_WINDOW_TAU_E:g} tau_e and tau_1/{1 / G1_WINDOW_TAU_1:g} (the window fixed in advance)", "",
               "Mean slope d ln g1/d ln t over the window; error from the groups of chains, the two ends taken as independent "

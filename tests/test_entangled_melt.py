@@ -139,6 +139,7 @@ def test_spring_renewal_by_hand():
     assert row["tau_s_over_tau1"] == pytest.approx(row["tau_s_ps"] / 100.0) and row["tau_d_over_tau_s"] == pytest.approx(2.0, rel=1e-3)
     assert row["mean_lifetime_ps"] == pytest.approx(600.0)
     assert module.spring_renewal({**r, "springs_per_chain": (0.0, 0.0)}) is None
+    assert module.spring_renewal({**r, "kmc_counts": {**r["kmc_counts"], "destroyed": 0}})["mean_lifetime_ps"] is None
 
 
 def test_phantom_network_modulus_is_the_cycle_rank_times_kt_over_v():
