@@ -6,13 +6,34 @@ import os
 import platform
 
 
+def cpu_name(cpuinfo: str) -> str | None:
+    """The CPU's model name from /proc/cpuinfo's text, with its family and model numbers.
+
+    A virtual machine often reports only "AMD EPYC"; the family and model tell two
+    generations apart (family 23 model 1 is Zen 1, family 25 is Zen 3), and timings
+    are only comparable on the same one.
+    """
+    fields = {}
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+        if not line.strip() and fields:
+            break  # the first processor's block is enough
+    name = fields.get("model name")
+    if not name:
+        return None
+    if "cpu family" in fields and "model" in fields:
+        name += f" (family {fields['cpu family']} model {fields['model']})"
+    return name
+
+
 def describe_machine() -> str:
     """One line: CPU model, core count, Python, OpenMM, numba and numpy versions."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as handle:
-            cpu = next(line.split(":", 1)[1].strip() for line in handle if line.startswith("model name"))
-    except (OSError, StopIteration):
+            cpu = cpu_name(handle.read()) or cpu
+    except OSError:
         pass
     versions = [f"Python {platform.python_version()}"]
     for name in ("openmm", "numba", "numpy"):
