@@ -525,8 +525,13 @@ def plot(out, results):
                                             ("viscosity_kj_mol_nm3_ps", "rouse_viscosity_kj_mol_nm3_ps", r"$\eta_0$ [Pa s]"))):
         scale = {0: 1e3, 1: 1e-3, 2: MPA * 1e-6}[k]  # nm^2/ps -> nm^2/ns; ps -> ns; kJ/mol/nm^3 ps -> Pa s
         y = np.array([r[key] for r in results])
-        ax[k].errorbar(m, y[:, 0] * scale, yerr=y[:, 1] * scale, fmt="o", label="slip-springs")
-        ax[k].plot(m, np.array([r[ref] for r in results]) * scale, "--", label="Rouse, same chains")
+        # the fits' rules (summarise): D_cm only where g3 is diffusive, tau_d and eta_0 only where the correlation decayed
+        fitted = np.array([g3_fit_slope(r) >= DIFFUSIVE_G3_SLOPE if k == 0 else r["tau_d_reached"] for r in results], dtype=bool)
+        ax[k].errorbar(m[fitted], y[fitted, 0] * scale, yerr=y[fitted, 1] * scale, fmt="o", color="C0", label="slip-springs")
+        if not fitted.all():
+            ax[k].errorbar(m[~fitted], y[~fitted, 0] * scale, yerr=y[~fitted, 1] * scale, fmt="o", mfc="none", color="C0",
+                           label="not fitted (" + ("g3 not diffusive" if k == 0 else "not decayed: a lower bound") + ")")
+        ax[k].plot(m, np.array([r[ref] for r in results]) * scale, "--", color="C1", label="Rouse, same chains")
         ax[k].set(xscale="log", yscale="log", xlabel="M [g/mol]", ylabel=label)
         ax[k].legend(fontsize=8)
     fig.tight_layout()
