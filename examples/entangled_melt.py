@@ -448,6 +448,17 @@ def g1_window_slope(scene, r):
             "slope": [slope, math.hypot(e[j] / g[j], e[i] / g[i]) / dlog], "rouse_slope": math.log(rouse[j] / rouse[i]) / dlog}
 
 
+def fitted(results, name) -> np.ndarray:
+    """Which chain lengths enter the power-law fit of ``name`` ("D_cm", "tau_d" or "eta_0").
+
+    tau_d and eta_0 are integrals cut where the run ended when the correlation had not decayed: lower bounds, not fitted;
+    a D_cm from a g3 not yet diffusive is not the diffusion coefficient: not fitted either.
+    """
+    if name == "D_cm":
+        return np.array([g3_fit_slope(r) >= DIFFUSIVE_G3_SLOPE for r in results], dtype=bool)
+    return np.array([r["tau_d_reached"] for r in results], dtype=bool)
+
+
 def summarise(scene, results):
     m = np.array([r["molar_mass"] for r in results])
     out = {"molar_mass": m.tolist(), "tau_e_ps": entanglement_time(scene, results[0]),
@@ -462,14 +473,10 @@ def summarise(scene, results):
         g = longest["G"]
         m_e = 0.8 * rho_rt * 1e3 / (g.value * 1e6)
         out["M_e_from_plateau"] = [m_e, m_e * g.error / g.value]
-    decayed = np.array([r["tau_d_reached"] for r in results])
-    out["decayed_chain_lengths"] = [r["chain_length"] for r in results if r["tau_d_reached"]]
-    diffusive = np.array([g3_fit_slope(r) >= DIFFUSIVE_G3_SLOPE for r in results])
-    out["diffusive_chain_lengths"] = [r["chain_length"] for r, ok in zip(results, diffusive) if ok]
+    out["decayed_chain_lengths"] = [r["chain_length"] for r, ok in zip(results, fitted(results, "tau_d")) if ok]
+    out["diffusive_chain_lengths"] = [r["chain_length"] for r, ok in zip(results, fitted(results, "D_cm")) if ok]
     for name, key in (("D_cm", "d_cm_nm2_ps"), ("tau_d", "tau_d_ps"), ("eta_0", "viscosity_kj_mol_nm3_ps")):
-        # tau_d and eta_0 are integrals cut where the run ended when the correlation had not decayed: lower bounds, not fitted;
-        # a D_cm from a g3 not yet diffusive is not the diffusion coefficient: not fitted either
-        use = diffusive if name == "D_cm" else decayed
+        use = fitted(results, name)
         y = np.array([r[key][0] for r in results])[use]
         e = np.array([r[key][1] for r in results])[use]
         if len(y) >= 2 and np.all(y > 0) and np.all(e > 0):
@@ -520,17 +527,16 @@ def plot(out, results):
 
     fig, ax = plt.subplots(1, 3, figsize=(13, 4))
     m = np.array([r["molar_mass"] for r in results])
-    for k, (key, ref, label) in enumerate((("d_cm_nm2_ps", "d_rouse_nm2_ps", "D_cm [nm$^2$/ns]"),
-                                            ("tau_d_ps", "tau_d_rouse_ps", r"$\tau_d$ [ns]"),
-                                            ("viscosity_kj_mol_nm3_ps", "rouse_viscosity_kj_mol_nm3_ps", r"$\eta_0$ [Pa s]"))):
+    for k, (name, key, ref, label) in enumerate((("D_cm", "d_cm_nm2_ps", "d_rouse_nm2_ps", "D_cm [nm$^2$/ns]"),
+                                                  ("tau_d", "tau_d_ps", "tau_d_rouse_ps", r"$\tau_d$ [ns]"),
+                                                  ("eta_0", "viscosity_kj_mol_nm3_ps", "rouse_viscosity_kj_mol_nm3_ps", r"$\eta_0$ [Pa s]"))):
         scale = {0: 1e3, 1: 1e-3, 2: MPA * 1e-6}[k]  # nm^2/ps -> nm^2/ns; ps -> ns; kJ/mol/nm^3 ps -> Pa s
         y = np.array([r[key] for r in results])
-        # the fits' rules (summarise): D_cm only where g3 is diffusive, tau_d and eta_0 only where the correlation decayed
-        fitted = np.array([g3_fit_slope(r) >= DIFFUSIVE_G3_SLOPE if k == 0 else r["tau_d_reached"] for r in results], dtype=bool)
-        ax[k].errorbar(m[fitted], y[fitted, 0] * scale, yerr=y[fitted, 1] * scale, fmt="o", color="C0", label="slip-springs")
-        if not fitted.all():
-            ax[k].errorbar(m[~fitted], y[~fitted, 0] * scale, yerr=y[~fitted, 1] * scale, fmt="o", mfc="none", color="C0",
-                           label="not fitted (" + ("g3 not diffusive" if k == 0 else "not decayed: a lower bound") + ")")
+        use = fitted(results, name)  # the points the fits leave out are drawn hollow
+        ax[k].errorbar(m[use], y[use, 0] * scale, yerr=y[use, 1] * scale, fmt="o", color="C0", label="slip-springs")
+        if not use.all():
+            ax[k].errorbar(m[~use], y[~use, 0] * scale, yerr=y[~use, 1] * scale, fmt="o", mfc="none", color="C0",
+                           label="not fitted (" + ("g3 not diffusive" if name == "D_cm" else "not decayed: a lower bound") + ")")
         ax[k].plot(m, np.array([r[ref] for r in results]) * scale, "--", color="C1", label="Rouse, same chains")
         ax[k].set(xscale="log", yscale="log", xlabel="M [g/mol]", ylabel=label)
         ax[k].legend(fontsize=8)
