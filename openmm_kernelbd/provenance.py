@@ -16,9 +16,7 @@ def cpu_name(cpuinfo: str) -> str | None:
     fields = {}
     for line in cpuinfo.splitlines():
         key, _, value = line.partition(":")
-        fields.setdefault(key.strip(), value.strip())
-        if not line.strip() and fields:
-            break  # the first processor's block is enough
+        fields.setdefault(key.strip(), value.strip())  # the first processor's value of each field
     name = fields.get("model name")
     if not name:
         return None
