@@ -391,3 +391,57 @@ def test_spring_image_changes_quick(tmp_path):
     result = json.loads((tmp_path / "spring_images.json").read_text())
     assert result["kmc_moves_while_frozen"] == 0 and result["springs"] > 0 and result["minimum_image_jumps"] >= 0
     assert "minimum image would have made" in (tmp_path / "spring_images.md").read_text()
+
+
+def _two_exponential_run(times_steps, dt, interval, a=3.0, tau_fast=30.0, b=1.5, tau_slow=4000.0):
+    """An entangled_melt.py record whose G(t) = a exp(-t/tau_fast) + b exp(-t/tau_slow) at the given lags (steps)."""
+    t = np.asarray(times_steps, float) * dt
+    g = a * np.exp(-t / tau_fast) + b * np.exp(-t / tau_slow)
+    eta = a * tau_fast + b * tau_slow
+    return {"chain_length": 5, "steps": 40000, "dt_ps": dt, "g_times_ps": t.tolist(), "G": g.tolist(), "G_error": (0.02 * g).tolist(),
+            "viscosity_kj_mol_nm3_ps": [eta, 0.1 * eta], "d_cm_nm2_ps": [6e-5, 3e-6], "tau_d_ps": [1.2e4, 130.0],
+            "machine": "test", "cpu_s": 1.0}
+
+
+def test_stress_interval_check_measures_the_coarse_trapezoids_error(tmp_path):
+    """G = 3 e^(-t/30 ps) + 1.5 e^(-t/4 ns), dt = 1 ps: the coarse (50-step) trapezoids' excess over the exact
+    integral, interval by interval, in closed form; the fine lags (every step to 16, then doubling) resolve it."""
+    module = load_script("examples", "stress_interval")
+    dt, a, tau_f, b, tau_s = 1.0, 3.0, 30.0, 1.5, 4000.0
+    fine_steps = np.r_[np.arange(16), np.concatenate([np.arange(16, 32, 2) * 2**k for k in range(8)])]
+    # with the coarse lags among the fine ones, so that the trapezoid's ends are G itself, not interpolated
+    fine = _two_exponential_run(np.unique(np.r_[fine_steps, np.arange(0, 2000, 50)]), dt, 1)
+    coarse = _two_exponential_run(np.arange(0, 2000, 50), dt, 50)
+    paths = [tmp_path / "fine.json", tmp_path / "coarse.json"]
+    for run, path in zip((fine, coarse), paths):
+        path.write_text(json.dumps(run))
+    result = module.main(["--fine", str(paths[0]), "--coarse", str(paths[1]), "--out", str(tmp_path / "out")])
+    rows = result["intervals"]
+    # resolved while the fine lags have a point strictly inside the 50-step interval: spacing 2^k x 2 < 50 up to 512 steps
+    assert [r["from_ps"] for r in rows] == [50.0 * k for k in range(len(rows))] and rows[-1]["to_ps"] > 500
+
+    def exact(lo, hi):
+        return a * tau_f * (math.exp(-lo / tau_f) - math.exp(-hi / tau_f)) + b * tau_s * (math.exp(-lo / tau_s) - math.exp(-hi / tau_s))
+
+    def g(t):
+        return a * math.exp(-t / tau_f) + b * math.exp(-t / tau_s)
+
+    for r in rows:
+        lo, hi = r["from_ps"], r["to_ps"]
+        assert r["trapezoid"] == pytest.approx(0.5 * (hi - lo) * (g(lo) + g(hi)), rel=1e-12)
+        # the fine trapezoids' own error: (hi - lo) h^2 max|G''| / 12, h the largest fine spacing inside
+        h = max(np.diff(sorted({lo, hi, *[t for t in fine["g_times_ps"] if lo < t < hi]})))
+        curvature = a / tau_f**2 * math.exp(-lo / tau_f) + b / tau_s**2 * math.exp(-lo / tau_s)
+        assert abs(r["resolved"] - exact(lo, hi)) <= (hi - lo) * h**2 * curvature / 12 * (1 + 1e-9)
+    # the first interval, by hand: 25 (a (1 + e^-5/3) + b (1 + e^-1/80)) = 163.700 against 90 (1 - e^-5/3)
+    # + 6000 (1 - e^-1/80) = 73.001 + 74.533: an excess of 16.17, 11 % of the interval, most of the total
+    first = rows[0]["trapezoid"] - exact(0.0, 50.0)
+    assert first == pytest.approx(16.17, abs=0.01) and first > 0.6 * result["difference_total"] > 0
+    assert result["same_trajectory"] and result["stress_intervals"] == [1, 50]
+    assert (tmp_path / "out" / "short_times.png").stat().st_size > 0
+    assert "+- " in (tmp_path / "out" / "quadrature.md").read_text()
+    coarse["tau_d_ps"] = [1.3e4, 130.0]  # another trajectory
+    paths[1].write_text(json.dumps(coarse))
+    assert not module.main(["--fine", str(paths[0]), "--coarse", str(paths[1]), "--out", str(tmp_path / "out")])["same_trajectory"]
+    with pytest.raises(ValueError, match="every 50 steps, --coarse every 1"):
+        module.main(["--fine", str(paths[1]), "--coarse", str(paths[0]), "--out", str(tmp_path / "out")])
