@@ -67,8 +67,10 @@ def test_a_killed_and_resumed_nvt_run_equals_an_uninterrupted_one(tmp_path, inte
 
 def test_a_killed_and_resumed_npt_run_has_every_row_and_frame_once(tmp_path):
     """NPT continues without repeated or missing rows; not bitwise equal (OpenMM keeps the
-    barostat's adaptive volume step out of its checkpoints, see docs/checkpoint.md)."""
-    _killed_then_resumed(tmp_path, [])
+    barostat's adaptive volume step out of its checkpoints, see docs/checkpoint.md). The NVT
+    compressibility runs that follow the NPT run are skipped (--kappa-steps 0): they are not
+    what resumes, and they took two thirds of this test's time."""
+    _killed_then_resumed(tmp_path, ["--kappa-steps", "0"])
     steps = np.loadtxt(tmp_path / "state.csv", delimiter=",", skiprows=1)[:, 0]
     np.testing.assert_array_equal(steps, np.arange(10, 301, 10))
     frames = mdtraj.load_dcd(str(tmp_path / "trajectory.dcd"), top=mdtraj.Topology.from_openmm(_cli_simulation().topology))
