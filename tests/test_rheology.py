@@ -2,11 +2,14 @@
 
 Against independent references: a direct numpy autocorrelation of the block means (the
 correlator's exact twin), an Ornstein-Uhlenbeck series whose autocorrelation is known in closed
-form (within Bartlett's statistical error of an autocorrelation estimate), the isotropic average
+form (within Bartlett's statistical error of an autocorrelation estimate), LAMMPS's own
+multiple-tau correlator (``fix ave/correlate/long``) on the same series, the isotropic average
 on a synthetic stress tensor of known G(t), and the Maxwell model's G', G'' and eta_0.
 """
 
 import math
+import os
+import subprocess
 
 import numpy as np
 import openmm.unit as u
@@ -74,6 +77,46 @@ def bartlett_error(lag, tau, n_pairs):
     lag = np.asarray(lag, dtype=float)
     total = (1 + a2) / (1 - a2) + (2 * lag + 1) * a2**lag + 2 * a2 ** (lag + 1) / (1 - a2)
     return np.sqrt(total / n_pairs)
+
+
+LAMMPS_CORRELATE = """units lj
+atom_style atomic
+region box block 0 1 0 1 0 1
+create_box 1 box
+create_atoms 1 single 0.5 0.5 0.5
+mass 1 1.0
+pair_style zero 1.0
+pair_coeff * *
+variable a equal sin(0.37*step)+0.5*cos(1.91*step)+0.3*sin(0.013*step)
+variable b equal cos(0.071*step)*sin(2.3*step)
+fix c all ave/correlate/long 1 4096 v_a v_b type auto file corr.txt ncorr 12 nlen 16 ncount 2
+thermo 0
+run 4096
+"""
+
+
+def test_correlator_matches_lammps_ave_correlate_long(tmp_path):
+    """The same two deterministic series (LAMMPS samples steps 0-4096) through LAMMPS's multiple-tau
+    correlator (p = 16, m = 2, 12 levels) and ours: the same 80 lags, and every value equal to the
+    6 significant digits LAMMPS prints (half a unit of the 6th digit is at most 5e-6 of a value)."""
+    from openmm_kernelbd.export.lammps import lammps_executable
+
+    lmp = lammps_executable()
+    if lmp is None:
+        if os.environ.get("CI") == "true":
+            raise RuntimeError("CI runs the LAMMPS comparison: install the 'lammps' extra (scripts/test.sh does)")
+        pytest.skip("LAMMPS not installed: pip install -e '.[lammps]'")
+    (tmp_path / "in.corr").write_text(LAMMPS_CORRELATE)
+    subprocess.run([str(lmp), "-in", "in.corr", "-log", "none", "-screen", "none"], cwd=tmp_path, check=True, timeout=120)
+    last = (tmp_path / "corr.txt").read_text().split("# Timestep: 4096")[1].split("#")[0]
+    table = np.array([[float(v) for v in line.split()] for line in last.strip().splitlines()])
+    step = np.arange(4097)
+    a = np.sin(0.37 * step) + 0.5 * np.cos(1.91 * step) + 0.3 * np.sin(0.013 * step)
+    b = np.cos(0.071 * step) * np.sin(2.3 * step)
+    correlator = MultipleTauCorrelator(2, points=16, averaging=2, levels=12).add_series(np.c_[a, b])
+    np.testing.assert_allclose(table[:, 0] / 0.005, correlator.lags(), rtol=1e-12)  # LAMMPS prints lag x dt (lj: 0.005)
+    assert len(table) == 80
+    np.testing.assert_allclose(table[:, 1:], correlator.correlation(), rtol=5e-6, atol=1e-300)
 
 
 def test_correlator_on_an_ornstein_uhlenbeck_series():
