@@ -545,6 +545,16 @@ def plot(out, results):
     plt.close(fig)
 
 
+def machine_line(results) -> str:
+    """The machine of the runs; where they ran on different machines, each with its chain lengths (CPU times differ)."""
+    machines = {}
+    for r in results:
+        machines.setdefault(r["machine"], []).append(str(r["chain_length"]))
+    if len(machines) == 1:
+        return f"Machine: {results[0]['machine']}"
+    return "Machines: " + "; ".join(f"{m} (Nb = {', '.join(nbs)})" for m, nbs in machines.items())
+
+
 def write_markdown(path, args, results, summary, scene):
     r0 = results[0]
     lines = [
@@ -552,7 +562,7 @@ def write_markdown(path, args, results, summary, scene):
         "",
         "Commands (the runs; then the summary): " + "; ".join(
             f"`NUMBA_NUM_THREADS=1 {c}`" for c in dict.fromkeys([r["command"] for r in results] + [args.command])),
-        f"Machine: {r0['machine']}; load average at the end of each run: "
+        machine_line(results) + "; load average at the end of each run: "
         + ", ".join(f"{r['load_average']:.1f}" for r in results) + ".",
         "CPU time per chain length: " + ", ".join(f"Nb = {r['chain_length']}: {r['cpu_s']:.0f} s" for r in results)
         + " (one thread).",

@@ -445,3 +445,11 @@ def test_stress_interval_check_measures_the_coarse_trapezoids_error(tmp_path):
     assert not module.main(["--fine", str(paths[0]), "--coarse", str(paths[1]), "--out", str(tmp_path / "out")])["same_trajectory"]
     with pytest.raises(ValueError, match="every 50 steps, --coarse every 1"):
         module.main(["--fine", str(paths[1]), "--coarse", str(paths[0]), "--out", str(tmp_path / "out")])
+
+
+def test_the_summary_names_each_machine_with_its_chain_lengths():
+    module = example()
+    same = [{"machine": "A", "chain_length": 5}, {"machine": "A", "chain_length": 10}]
+    assert module.machine_line(same) == "Machine: A"
+    mixed = same + [{"machine": "B", "chain_length": 40}]
+    assert module.machine_line(mixed) == "Machines: A (Nb = 5, 10); B (Nb = 40)"
