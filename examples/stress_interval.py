@@ -2,17 +2,19 @@
 
 ``examples/entangled_melt.py`` samples the stress every ``--stress-interval`` steps (default
 50) and integrates G(t) by trapezoids over the correlator's lags. G falls fast at first
-(the non-bonded stress relaxes within a few steps), so a trapezoid over the first coarse lag
-overstates that part of the integral. This script reads two ``Nb<N>.json`` of the example at
-one chain length that differ only in ``--stress-interval`` (the same seed, so the same
-trajectory: checked here on D_cm and tau_d), and on each coarse interval [t_k, t_k+1] where
-the fine run has lags at least as dense, compares
+(the chains' fastest Rouse modes and the non-bonded stress relax over tens of steps), so a
+trapezoid over the first coarse lag overstates that part of the integral. This script reads
+two ``Nb<N>.json`` of the example at one chain length, best two runs that differ only in
+``--stress-interval`` (the same seed, so the same trajectory: checked here on D_cm and
+tau_d), and on each coarse interval [t_k, t_k+1] where the fine run has a lag inside, compares
 
 - the fine run's own trapezoids over its lags (the resolved integral), with
 - one trapezoid through the fine run's G at t_k and t_k+1 (the coarse scheme, same data),
 
 so that the difference is the coarse quadrature's error alone, without the two correlators'
-sampling noise. Its error is bounded by adding the G errors as if fully correlated::
+sampling noise (it uses the fine run's G only, so it holds for two different runs too; the
+coarse run gives the lag grid). Its error is bounded by adding the G errors as if fully
+correlated::
 
     python examples/stress_interval.py --fine docs/rheology/entangled/stress_interval_1/Nb5.json \\
         --coarse docs/rheology/entangled/Nb5.json --out docs/rheology/entangled/stress_interval_1
@@ -29,8 +31,9 @@ import numpy as np
 
 from openmm_kernelbd.scripting import command_line, script_parser
 
-#: kJ/mol/nm^3 ps -> Pa s.
+#: kJ/mol/nm^3 ps -> Pa s, and kJ/mol/nm^3 -> MPa.
 PA_S = 1.6605e-6
+MPA = 1.6605
 
 
 def _integral(t, g, a, b):
@@ -82,7 +85,7 @@ def plot(fine: dict, coarse: dict, path: Path) -> None:
                               (coarse, f"every {coarse['stress_interval']} steps", "o")):
         t, g, e = (np.asarray(run[k], float) for k in ("g_times_ps", "G", "G_error"))
         keep = t <= 20 * coarse["g_times_ps"][1]
-        ax.errorbar(t[keep] / 1e3, g[keep] * 1.6605, yerr=e[keep] * 1.6605, fmt=style, ms=4, label=label)
+        ax.errorbar(t[keep] / 1e3, g[keep] * MPA, yerr=e[keep] * MPA, fmt=style, ms=4, label=label)
     ax.set_xscale("symlog", linthresh=fine["g_times_ps"][1] / 1e3)
     ax.set_xlabel("t [ns]")
     ax.set_ylabel("G(t) [MPa]")

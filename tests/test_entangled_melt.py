@@ -393,7 +393,7 @@ def test_spring_image_changes_quick(tmp_path):
     assert "minimum image would have made" in (tmp_path / "spring_images.md").read_text()
 
 
-def _two_exponential_run(times_steps, dt, interval, a=3.0, tau_fast=30.0, b=1.5, tau_slow=4000.0):
+def _two_exponential_run(times_steps, dt, a=3.0, tau_fast=30.0, b=1.5, tau_slow=4000.0):
     """An entangled_melt.py record whose G(t) = a exp(-t/tau_fast) + b exp(-t/tau_slow) at the given lags (steps)."""
     t = np.asarray(times_steps, float) * dt
     g = a * np.exp(-t / tau_fast) + b * np.exp(-t / tau_slow)
@@ -410,8 +410,8 @@ def test_stress_interval_check_measures_the_coarse_trapezoids_error(tmp_path):
     dt, a, tau_f, b, tau_s = 1.0, 3.0, 30.0, 1.5, 4000.0
     fine_steps = np.r_[np.arange(16), np.concatenate([np.arange(16, 32, 2) * 2**k for k in range(8)])]
     # with the coarse lags among the fine ones, so that the trapezoid's ends are G itself, not interpolated
-    fine = _two_exponential_run(np.unique(np.r_[fine_steps, np.arange(0, 2000, 50)]), dt, 1)
-    coarse = _two_exponential_run(np.arange(0, 2000, 50), dt, 50)
+    fine = _two_exponential_run(np.unique(np.r_[fine_steps, np.arange(0, 2000, 50)]), dt)
+    coarse = _two_exponential_run(np.arange(0, 2000, 50), dt)
     paths = [tmp_path / "fine.json", tmp_path / "coarse.json"]
     for run, path in zip((fine, coarse), paths):
         path.write_text(json.dumps(run))

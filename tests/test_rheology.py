@@ -116,7 +116,7 @@ def test_correlator_matches_lammps_ave_correlate_long(tmp_path):
     correlator = MultipleTauCorrelator(2, points=16, averaging=2, levels=12).add_series(np.c_[a, b])
     np.testing.assert_allclose(table[:, 0] / 0.005, correlator.lags(), rtol=1e-12)  # LAMMPS prints lag x dt (lj: 0.005)
     assert len(table) == 80
-    np.testing.assert_allclose(table[:, 1:], correlator.correlation(), rtol=5e-6, atol=1e-300)
+    np.testing.assert_allclose(table[:, 1:], correlator.correlation(), rtol=5e-6, atol=0)
 
 
 def test_correlator_on_an_ornstein_uhlenbeck_series():
