@@ -29,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
+from openmm_kernelbd.analysis.rheology import PASCAL_PER_KJ_MOL_NM3
 from openmm_kernelbd.scripting import command_line, script_parser
 
 #: kJ/mol/nm^3 ps -> Pa s, and kJ/mol/nm^3 -> MPa.
-PA_S = 1.6605e-6
-MPA = 1.6605
+PA_S = PASCAL_PER_KJ_MOL_NM3 * 1e-12
+MPA = PASCAL_PER_KJ_MOL_NM3 * 1e-6
 
 
 def _integral(t, g, a, b):
