@@ -2,13 +2,16 @@
 
 Each backend builds the same kernel-density EoS energy (docs/theory.md eqs 2.5, 3.1):
 
-==========  ===========================================  ==================
-backend     implementation                               platforms
-==========  ===========================================  ==================
-customgb    ``openmm.CustomGBForce`` (``customgb.py``)   every platform
-numba       compiled cell-list passes in an              every platform, but
-            ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
-==========  ===========================================  ==================
+===========  ===========================================  ==================
+backend      implementation                               platforms
+===========  ===========================================  ==================
+customgb     ``openmm.CustomGBForce`` (``customgb.py``)   every platform
+numba        compiled cell-list passes in an              every platform, but
+             ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
+numba-mixed  the same in mixed precision: float32 pairs,  as numba
+             float64 sums (``numba_mixed.py``,
+             docs/precision.md), about 1.7x faster
+===========  ===========================================  ==================
 
 The opt-in terms live beside them, one module each, every one a
 ``terms.Term`` (the protocol of ``terms.py``): the square gradient
@@ -38,7 +41,7 @@ class Backend:
 
     name: str
     build: Callable[..., openmm.Force]
-    takes_threads: bool
+    takes_threads: bool  #: numba's: the terms with a numba twin (chi) use it on this backend
 
 
 def _build_customgb(model, n_particles: int, threads) -> openmm.Force:
@@ -54,10 +57,17 @@ def _build_numba(model, n_particles: int, threads) -> openmm.Force:
     return kernel_density_python_force(model.fluid, model.kernel, model.rc, model.cw, threads)
 
 
+def _build_numba_mixed(model, n_particles: int, threads) -> openmm.Force:
+    from .numba_mixed import mixed_precision_python_force
+
+    return mixed_precision_python_force(model.fluid, model.kernel, model.rc, model.cw, threads)
+
+
 #: The EoS-force implementations ``KernelBDModel.create_system(backend=...)`` knows.
 BACKENDS = {
     "customgb": Backend("customgb", _build_customgb, takes_threads=False),
     "numba": Backend("numba", _build_numba, takes_threads=True),
+    "numba-mixed": Backend("numba-mixed", _build_numba_mixed, takes_threads=True),
 }
 
 

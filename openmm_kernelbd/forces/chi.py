@@ -90,7 +90,8 @@ class Chi(Term):
     """The chi term as a ``terms.Term``: ``KernelBDModel(..., chi=chi)`` with ``create_system(..., species=labels)``.
 
     The force is the ``CustomNonbondedForce`` (every platform) on the
-    customgb backend and the numba twin on the numba backend. A System
+    customgb backend and the numba twin on the numba backends (double precision on
+    numba-mixed too: chi is a small share of the cost). A System
     whose labels hold one species only gets no force (there are no A-B pairs).
     """
 
@@ -112,7 +113,9 @@ class Chi(Term):
         model, labels = build.model, build.species
         if labels.min() == labels.max():
             return []
-        if build.backend == "numba":
+        from . import backend  # the registry (this module is imported from it lazily)
+
+        if backend(build.backend).takes_threads:  # numba or numba-mixed: the numba twin, in double precision
             return [chi_python_force(model.fluid, model.kernel, model.rc, self.chi, labels, model.cw, build.threads)]
         return [chi_force(model.fluid, model.kernel, model.rc, self.chi, labels, model.cw)]
 

@@ -131,6 +131,18 @@ class KernelDensityComputation(CellPairPass):
         (wrapped or not) in the orthorhombic box of edges ``box_lengths`` [nm]."""
         return self._evaluate(positions, box_lengths, cw, None, None)
 
+    def kernel_density(self, positions, box_lengths, cw: float = 1.0) -> np.ndarray:
+        """Each particle's kernel density ``n_k = Cw (sum_{j != k} w(r_jk) + w(0))`` [nm^-3], in particle
+        order: pass 1 alone, as ``energy_and_forces`` computes it."""
+        positions, box = self._inputs(positions, box_lengths)
+        n_cells = self._cells(box)
+        with self._numba_threads():
+            xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
+            nsum = self._density_sums((xs, ys, zs), cell_start, box, n_cells)
+        density = np.empty_like(nsum)
+        density[order] = cw * (nsum + self._self_value)
+        return density
+
     def profile(self, positions, box_lengths, cw: float = 1.0, repeats: int = 20, clock=time.perf_counter) -> dict:
         """Median seconds per call of each phase of ``energy_and_forces``, over ``repeats`` calls.
 
@@ -168,7 +180,7 @@ class KernelDensityComputation(CellPairPass):
         with self._numba_threads():
             xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
             mark("cell_list")
-            nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells)
+            nsum = self._density_sums((xs, ys, zs), cell_start, box, n_cells)
             mark("density_pass")
             n = cw * (nsum + self._self_value)
             try:
@@ -182,14 +194,25 @@ class KernelDensityComputation(CellPairPass):
                 self.last_virial = np.full((3, 3), math.nan)
                 return math.nan, np.full(positions.shape, math.nan)
             mark("eos")
-            forces = np.empty((self._n_chunks, len(n), 3))
-            virials = np.empty((self._n_chunks, 3, 3))
-            _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces, virials)
-            self.last_virial = virials.sum(axis=0)  # fixed order over chunks
+            forces, self.last_virial = self._sorted_forces(fprime)
             mark("force_pass")
             forces = unsort_forces(forces, order)
             mark("reduce")
         return energy, forces
+
+    def _density_sums(self, sorted_positions, cell_start, box, n_cells):
+        """Pass 1: each particle's kernel sum without the self term, in cell order; keeps what pass 2 reads."""
+        nsum, chunk_first, pair_first, pair_last = self._pair_pass(sorted_positions, cell_start, box, n_cells)
+        self._pass_state = (chunk_first, pair_first, pair_last)
+        return nsum
+
+    def _sorted_forces(self, fprime):
+        """Pass 2: the chunks' forces (chunks, N, 3), in cell order, and the virial W_ab [kJ/mol]."""
+        chunk_first, pair_first, pair_last = self._pass_state
+        forces = np.empty((self._n_chunks, len(fprime), 3))
+        virials = np.empty((self._n_chunks, 3, 3))
+        _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces, virials)
+        return forces, virials.sum(axis=0)  # fixed order over chunks
 
 
 def kernel_density_python_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: float, cw: float = 1.0, threads: int | None = None) -> openmm.PythonForce:

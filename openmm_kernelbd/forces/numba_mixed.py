@@ -1,0 +1,390 @@
+"""The kernel-density EoS force in mixed precision: float32 pairs on 8 SIMD lanes, float64 sums.
+
+The same model and the same two passes as ``numba_eos.py`` (whose class this
+one extends: reading the State, the numpy EoS between the passes, the
+reporters' hooks), with each pair's arithmetic in float32 so that LLVM
+compiles the pair loops to 8-float AVX2 code, and a layout that gives those
+loops long, contiguous runs of partners. docs/precision.md derives the error
+this leaves and tests/test_numba_mixed.py checks it at that bound; the
+timings are in docs/benchmarks/mixed_pass/.
+
+The layout. Particles are sorted into cells of edge >= rc/2 (``cell_pass``,
+x fastest), so an x-row of cells (fixed y and z cell, every x) is contiguous.
+For each x-row, the 13 x-rows of its half stencil (its own and the 12 with a
+larger (z, y) offset) are gathered once, with two ghost cells at each x end
+(periodic images), x-major: for each x cell the own row's cell first, then the
+12 others. The half-stencil partners of every particle of cell x are then the
+contiguous slots of x cells x-2 .. x+2, about 250 of them at Nc = 128: one
+loop per particle. A key per slot masks the pairs the own row would count
+twice: the particle's index within the row for own-row slots (counted when
+above the visiting particle's), +inf for the other rows and for the ghosts
+past the row's end, -inf for the ghosts before its start.
+
+Precision. The gathered coordinates are float32: x as in the box (so its
+rounding grows with the box edge), y and z relative to one particle of the
+row. Distances, r, w(r) and w'(r)/r are float32; a particle's sum over one
+loop and a slot's sum over one row's visits are float32; each particle's
+kernel sum and force are float64 from there on, and so is the virial (each
+row's sum over its slots of u (x) F, which equals the sum over its pairs of
+d (x) F). Pass 1 caches w'/r for every candidate (zero where masked) in the
+order pass 2 visits them, and the gathered rows, which pass 2 reads back.
+
+It needs a kernel whose w'(r)/r is a polynomial (Lucy's: no 1/r term) and,
+for the layout, at least 5 cells per axis (box edges of at least 2.5 rc).
+A smaller box is computed by the double-precision pass of ``numba_eos``
+instead, call by call (a barostat may shrink the box across the limit); the
+result is then exact to double precision, inside this backend's bound.
+The result does not depend on the thread count: the rows are split into a
+fixed number of chunks, summed in a fixed order.
+
+Units: nm, kJ/mol, kJ/mol/nm.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import openmm
+
+from ..fluid import Fluid
+from ..kernels import PolynomialKernel
+from . import live
+from .cell_pass import PAIR_FASTMATH, jit
+from .customgb import CW
+from .numba_eos import KernelDensityComputation
+
+#: Cells each particle reaches along x on either side (cells of edge >= rc/2).
+REACH = 2
+#: The fewest cells per axis the x-row layout works with: 2 REACH + 1 distinct cells.
+MIN_CELLS = 2 * REACH + 1
+#: A slot key above every particle's index (other rows, ghosts past the row's end); its
+#: negative is below every index (ghosts before the row's start).
+BIG = np.float32(3.0e38)
+#: Rows of the gathered arrays start this many float32s apart modulo 4 KiB (1088
+#: bytes): arrays the pair loops read at the same index then never share a 4 KiB offset,
+#: at which the CPU's check of loads against earlier stores stalls (4K aliasing).
+STAGGER = 272
+
+
+def row_table(n_cells) -> np.ndarray:
+    """For each x-row (cy, cz), row index cz ny + cy: the 13 rows of its half stencil, own row first.
+
+    Rows ``(first cell, y image, z image)``, images in box lengths: the own row,
+    then the (z, y) offsets (0, 1), (0, 2) and (1 or 2, -2 .. 2).
+    """
+    nx, ny, nz = (int(n) for n in n_cells)
+    offsets = [(0, 0), (1, 0), (2, 0)] + [(oy, oz) for oz in (1, 2) for oy in range(-REACH, REACH + 1)]
+    table = np.empty((ny * nz, len(offsets), 3), dtype=np.int64)
+    for cz in range(nz):
+        for cy in range(ny):
+            for k, (oy, oz) in enumerate(offsets):
+                ty, tz = cy + oy, cz + oz
+                table[cz * ny + cy, k] = ((tz % nz) * ny + ty % ny) * nx, ty // ny, tz // nz
+    return table
+
+
+@jit()
+def _staggered(rows, length):
+    """A (rows, >= length) float32 array whose rows are offset as ``STAGGER`` says."""
+    stride = (length + 1023) // 1024 * 1024 + STAGGER
+    return np.empty((rows, stride), np.float32)
+
+
+@jit()
+def _sizes(cell_start, table, nx, chunk_rows):
+    """Per chunk: the cache entries (every particle's candidates) and the slots it gathers; the most slots of one row."""
+    chunks = chunk_rows.shape[0] - 1
+    entries = np.zeros(chunks, dtype=np.int64)
+    slots = np.zeros(chunks, dtype=np.int64)
+    most = 0
+    block = np.empty(nx + 2 * REACH, dtype=np.int64)
+    for c in range(chunks):
+        for row in range(chunk_rows[c], chunk_rows[c + 1]):
+            row_slots = 0
+            for b in range(nx + 2 * REACH):
+                cx = (b - REACH) % nx
+                count = 0
+                for k in range(table.shape[1]):
+                    cell = table[row, k, 0] + cx
+                    count += cell_start[cell + 1] - cell_start[cell]
+                block[b] = count
+                row_slots += count
+            most = max(most, row_slots)
+            slots[c] += row_slots
+            first_cell = table[row, 0, 0]
+            for cx in range(nx):
+                own = cell_start[first_cell + cx + 1] - cell_start[first_cell + cx]
+                entries[c] += own * block[cx : cx + 2 * REACH + 1].sum()
+    return entries, slots, most
+
+
+@jit(inline="always")
+def _copy_cell(gx, gy, gz, gj, xs, ys, zs, start, sx, sy, sz):
+    # The shift (image, minus the row's origin in y and z) is added in double, then rounded once.
+    for t in range(xs.shape[0]):
+        gx[t] = np.float32(xs[t] + sx)
+        gy[t] = np.float32(ys[t] + sy)
+        gz[t] = np.float32(zs[t] + sz)
+        gj[t] = np.int32(start + t)
+
+
+@jit()
+def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start):
+    """Gather x-row ``row``'s 13 rows of cells (module docstring); returns the slot count.
+
+    ``slot_start[b]`` is the first slot of x block b (the cells at x = b - REACH).
+    """
+    lx, ly, lz = box[0], box[1], box[2]
+    first = cell_start[table[row, 0, 0]]  # the row's first particle: the keys count from it
+    origin = min(first, xs.shape[0] - 1)  # any particle will do as the origin (the row may be empty)
+    y0, z0 = ys[origin], zs[origin]
+    rows = table.shape[1]
+    shift_y = np.empty(rows)
+    shift_z = np.empty(rows)
+    for k in range(rows):
+        shift_y[k] = ly * table[row, k, 1] - y0
+        shift_z[k] = lz * table[row, k, 2] - z0
+    m = 0
+    for b in range(nx + 2 * REACH):
+        slot_start[b] = m
+        x = b - REACH
+        cx = x % nx
+        sx = lx * ((x - cx) // nx)
+        for k in range(rows):
+            cell = table[row, k, 0] + cx
+            start, end = cell_start[cell], cell_start[cell + 1]
+            stop = m + end - start
+            _copy_cell(gx[m:stop], gy[m:stop], gz[m:stop], gj[m:stop], xs[start:end], ys[start:end], zs[start:end], start, sx, shift_y[k], shift_z[k])
+            m = stop
+    slot_start[nx + 2 * REACH] = m
+    big = np.float32(BIG)
+    key[:m] = big
+    for b in range(nx + REACH):  # the own row's slots (first in each block) up to x = nx - 1
+        cell = table[row, 0, 0] + (b - REACH) % nx
+        start = cell_start[cell]
+        for t in range(cell_start[cell + 1] - start):
+            key[slot_start[b] + t] = -big if b < REACH else np.float32(start + t - first)
+    return m
+
+
+@jit(inline="always", fastmath=PAIR_FASTMATH)
+def _horner(coefficients, r):
+    value = coefficients[-1]
+    for k in range(len(coefficients) - 2, -1, -1):
+        value = value * r + coefficients[k]
+    return value
+
+
+@jit(inline="always", fastmath=PAIR_FASTMATH)
+def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficients, g_coefficients):
+    """w summed over one particle's candidates (returned) and added to each; w'/r into ``out``.
+
+    Both are zero beyond rc and where the key masks the pair.
+    """
+    zero = np.float32(0.0)
+    ni = zero
+    for t in range(px.shape[0]):
+        dx = xi - px[t]
+        dy = yi - py[t]
+        dz = zi - pz[t]
+        r2 = dx * dx + dy * dy + dz * dz
+        r = np.sqrt(r2)
+        counted = (r2 < cutoff2) & (pk[t] > ki)
+        w = _horner(w_coefficients, r)
+        w = w if counted else zero
+        g = _horner(g_coefficients, r)
+        out[t] = g if counted else zero
+        ni += w
+        pw[t] += w
+    return ni
+
+
+@jit(fastmath=PAIR_FASTMATH)
+def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset):
+    """Pass 1 for the rows of chunk c: ``nsum[c]`` (float64, cell order), the w'/r cache and the gathered rows."""
+    buffer = nsum[c]
+    buffer[:] = 0.0
+    cg = cache[c]
+    zero = np.float32(0.0)
+    count = 0
+    offset = 0
+    for row in range(chunk_rows[c], chunk_rows[c + 1]):
+        gx, gy, gz = gathered[0, c, offset:], gathered[1, c, offset:], gathered[2, c, offset:]
+        gj = gathered[3, c, offset:].view(np.int32)
+        key, gw = gathered[4, c, offset:], gathered[5, c, offset:]
+        slot_start = block_start[row]
+        m = _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
+        row_offset[row] = offset
+        offset += m
+        gw[:m] = zero
+        for cx in range(nx):
+            own = slot_start[cx + REACH]
+            cell = table[row, 0, 0] + cx
+            lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
+            k = hi - lo
+            for p in range(cell_start[cell + 1] - cell_start[cell]):
+                s = own + p
+                gw[s] += _density_pairs(gx[s], gy[s], gz[s], key[s], gx[lo:hi], gy[lo:hi], gz[lo:hi], key[lo:hi], gw[lo:hi], cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
+                count += k
+        for t in range(m):
+            buffer[gj[t]] += np.float64(gw[t])
+
+
+@jit(parallel=True)
+def _density_pass(xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset):
+    for c in numba.prange(chunk_rows.shape[0] - 1):
+        _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset)
+
+
+@jit(inline="always", fastmath=PAIR_FASTMATH)
+def _force_pairs(xi, yi, zi, fpi, qx, qy, qz, qf, gg, bx, by, bz):
+    """The force on one particle from its candidates (returned) and minus it on each of them."""
+    zero = np.float32(0.0)
+    fx = zero
+    fy = zero
+    fz = zero
+    for t in range(qx.shape[0]):
+        s = -(fpi + qf[t]) * gg[t]
+        px = s * (xi - qx[t])
+        py = s * (yi - qy[t])
+        pz = s * (zi - qz[t])
+        fx += px
+        fy += py
+        fz += pz
+        bx[t] -= px
+        by[t] -= py
+        bz[t] -= pz
+    return fx, fy, fz
+
+
+@jit(fastmath=PAIR_FASTMATH)
+def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+    """Pass 2 for the rows of chunk c: ``forces[c]`` (float64, cell order) and the chunk's virial."""
+    buffer = forces[c]
+    buffer[:, :] = 0.0
+    cg = cache[c]
+    zero = np.float32(0.0)
+    wxx = wyy = wzz = wxy = wxz = wyz = 0.0
+    count = 0
+    for row in range(chunk_rows[c], chunk_rows[c + 1]):
+        slot_start = block_start[row]
+        offset, m = row_offset[row], block_start[row, nx + 2 * REACH]
+        gx, gy, gz = gathered[0, c, offset : offset + m], gathered[1, c, offset : offset + m], gathered[2, c, offset : offset + m]
+        gj = gathered[3, c, offset : offset + m].view(np.int32)
+        # Rows 4-7 held pass 1's keys and sums: now f' and the slots' forces.
+        gf, ax, ay, az = gathered[4, c, offset:], gathered[5, c, offset:], gathered[6, c, offset:], gathered[7, c, offset:]
+        for t in range(m):
+            gf[t] = np.float32(fprime[gj[t]])
+        ax[:m] = zero
+        ay[:m] = zero
+        az[:m] = zero
+        for cx in range(nx):
+            own = slot_start[cx + REACH]
+            cell = table[row, 0, 0] + cx
+            lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
+            k = hi - lo
+            for p in range(cell_start[cell + 1] - cell_start[cell]):
+                s = own + p
+                fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], cg[count : count + k], ax[lo:hi], ay[lo:hi], az[lo:hi])
+                ax[s] += fx
+                ay[s] += fy
+                az[s] += fz
+                count += k
+        # Slot forces into particles, float64; the virial as the sum over slots of u (x) F,
+        # equal to the sum over pairs of d (x) F: each pair adds +F and -F to two of this row's slots.
+        for t in range(m):
+            j = gj[t]
+            fx64, fy64, fz64 = np.float64(ax[t]), np.float64(ay[t]), np.float64(az[t])
+            buffer[j, 0] += fx64
+            buffer[j, 1] += fy64
+            buffer[j, 2] += fz64
+            ux, uy, uz = np.float64(gx[t]), np.float64(gy[t]), np.float64(gz[t])
+            wxx += ux * fx64
+            wyy += uy * fy64
+            wzz += uz * fz64
+            wxy += ux * fy64
+            wxz += ux * fz64
+            wyz += uy * fz64
+    virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
+    virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
+    virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
+
+
+@jit(parallel=True)
+def _force_pass(nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+    for c in numba.prange(chunk_rows.shape[0] - 1):
+        _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
+
+
+class MixedPrecisionComputation(KernelDensityComputation):
+    """``KernelDensityComputation`` with float32 pair arithmetic (module docstring; docs/precision.md).
+
+    Same arguments, same outputs (energy [kJ/mol], forces [kJ/mol/nm] in the
+    caller's particle order, ``last_virial``), within the bound of docs/precision.md
+    of the double-precision computation. ``kernel`` must have w'(r)/r a
+    polynomial (no linear term in w), as Lucy's has.
+    """
+
+    def __init__(self, fluid: Fluid, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
+        super().__init__(fluid, kernel, cutoff, threads)
+        if self._g_inverse != 0.0:
+            raise ValueError(
+                f"the mixed-precision backend needs a kernel whose w'(r)/r is a polynomial (no term linear in r); "
+                f"{kernel.name!r} has one: use the 'numba' backend"
+            )
+        self._row_grid = None
+        self._row_cells = None
+
+    def _setup(self, n_cells):
+        """What depends on the grid only, made once per grid."""
+        if self._row_grid != tuple(n_cells):
+            table = row_table(n_cells)
+            nx, rows, chunks = int(n_cells[0]), len(table), self._n_chunks
+            self._row_grid = tuple(n_cells)
+            self._rows = (
+                table, nx, np.linspace(0, rows, chunks + 1).round().astype(np.int64),
+                np.empty((rows, nx + 2 * REACH + 1), dtype=np.int64), np.empty(rows, dtype=np.int64),
+                tuple(np.float32(v) for v in self._w_poly), tuple(np.float32(v) for v in self._g_poly),
+                np.float32(self.cutoff**2),
+            )  # fmt: skip
+        return self._rows
+
+    def _density_sums(self, sorted_positions, cell_start, box, n_cells):
+        self._row_cells = None
+        if min(n_cells) < MIN_CELLS:  # too few cells for the rows: the double-precision passes (module docstring)
+            return super()._density_sums(sorted_positions, cell_start, box, n_cells)
+        table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = self._setup(n_cells)
+        chunks = self._n_chunks
+        entries, slots, most = _sizes(cell_start, table, nx, chunk_rows)
+        if getattr(self, "_cache32", None) is None or self._cache32.shape[1] < entries.max():
+            self._cache32 = np.empty((chunks, int(1.1 * entries.max()) + 64), dtype=np.float32)
+        if getattr(self, "_gathered", None) is None or self._gathered.shape[2] < slots.max() + most:
+            # x, y, z (float32), the particle index (int32, in the float32 array), then pass 1's
+            # keys and kernel sums, which pass 2 overwrites with f' and the slots' forces.
+            self._gathered = _staggered(8 * chunks, int(1.1 * slots.max()) + most).reshape(8, chunks, -1)
+        nsum = np.empty((chunks, len(sorted_positions[0])))
+        _density_pass(*sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset)
+        self._row_cells = cell_start  # what pass 2 reads with the gathered rows
+        return nsum.sum(axis=0)  # fixed order over chunks
+
+    def _sorted_forces(self, fprime):
+        if self._row_cells is None:
+            return super()._sorted_forces(fprime)
+        table, nx, chunk_rows, block_start, row_offset = self._rows[:5]
+        forces = np.empty((self._n_chunks, len(fprime), 3))
+        virials = np.empty((self._n_chunks, 3, 3))
+        _force_pass(nx, self._row_cells, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
+        return forces, virials.sum(axis=0)
+
+
+def mixed_precision_python_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: float, cw: float = 1.0, threads: int | None = None) -> openmm.PythonForce:
+    """``numba_eos.kernel_density_python_force`` computed in mixed precision (``MixedPrecisionComputation``)."""
+    if not (isinstance(cw, (int, float)) and math.isfinite(cw) and cw > 0):
+        raise ValueError(f"cw must be a positive number, got {cw!r}")
+    computation = MixedPrecisionComputation(fluid, kernel, cutoff, threads)
+    force = live.tag(openmm.PythonForce(computation, {CW: float(cw)}), computation)
+    force.setName("KernelDensityEoSMixed")
+    force.setUsesPeriodicBoundaryConditions(True)
+    return force
