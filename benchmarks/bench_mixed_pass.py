@@ -169,15 +169,18 @@ def markdown(rows, instructions, command, machine) -> str:
 
 
 def main(argv=None) -> int:
-    parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "mixed_pass", quick="N = 600, Nc = 32, 3 repeats")
+    parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "mixed_pass", quick="N = 600, Nc = 32, 3 repeats, the two backends only")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--nc", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=40)
     args = parser.parse_args(argv)
+    variants = VARIANTS
     if args.quick:
+        # the package's two backends only: the trials' kernels take most of a minute to compile
         args.sizes, args.nc, args.repeats = [600], 32, 3
+        variants = {name: VARIANTS[name] for name in list(VARIANTS)[:2]}
     command = "python benchmarks/bench_mixed_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    rows = run(args.sizes, args.nc, args.repeats)
+    rows = run(args.sizes, args.nc, args.repeats, variants)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "mixed_pass.md").write_text(markdown(rows, packed_float_instructions(), command, describe_machine()))
     with open(args.out / "mixed_pass.csv", "w", newline="") as handle:

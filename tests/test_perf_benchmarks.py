@@ -42,6 +42,21 @@ def test_simd_pass_trial_quick(tmp_path):
     assert len(sqrts) == 2 and min(sqrts) > 0  # both passes vectorised
 
 
+def test_mixed_pass_quick(tmp_path):
+    # The mixed backend computes the double one's result: rounding leaves ~1e-6 of the
+    # largest density (the bound of docs/precision.md is ~1e-4), while one pair missed or
+    # counted twice at half the range moves a density by w(rc/2)/n, about 3/Nc = 0.1 here.
+    run("bench_mixed_pass.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "mixed_pass.csv")))
+    assert [row["variant"] for row in rows] == ["numba (double)", "numba-mixed (float32, x-rows)"]
+    mixed = rows[1]
+    assert 0 < float(mixed["density_rel"]) < 1e-3 and float(mixed["force_rel"]) < 1e-3 and float(mixed["virial_rel"]) < 1e-3
+    assert all(float(row["ns_per_pair_min"]) > 0 for row in rows)
+    table = (tmp_path / "mixed_pass.md").read_text()
+    counts = [int(n) for n in re.findall(r"ymm: (\d+)", table)]
+    assert len(counts) == 2 and min(counts) > 0  # both passes' pair loops on 8 floats
+
+
 def test_roofline_quick(tmp_path):
     run("roofline.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "roofline.csv")))
