@@ -36,22 +36,15 @@ import numpy as np
 
 from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, _sum_chunks, sort_into_cells, unsort_forces
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
+# The package's pair loop, copy and slot sum, which this layout shares with it.
+from openmm_kernelbd.forces.numba_mixed import _force_pairs, _horner, _slot_forces
 
 jit = numba.njit(fastmath=PAIR_FASTMATH)
 
 
-@numba.njit(inline="always", fastmath=PAIR_FASTMATH)
-def _horner(coefficients, r):
-    value = coefficients[-1]
-    for k in range(len(coefficients) - 2, -1, -1):
-        value = value * r + coefficients[k]
-    return value
-
-
 @numba.njit(inline="always")
 def _copy_run(gx, gy, gz, gj, xs, ys, zs, start, sx, sy, sz):
-    # Slices and range(len), as in bench_simd_pass: the copy vectorises. The shift
-    # (image minus the cell's origin) is applied in double, then rounded once.
+    # The shift (image minus the cell's origin) is added in double, then rounded once.
     for t in range(xs.shape[0]):
         gx[t] = np.float32(xs[t] + sx)
         gy[t] = np.float32(ys[t] + sy)
@@ -175,30 +168,6 @@ def _density_pass(xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, cut
         _density_chunk(c, xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, cutoff2, w_coefficients, g_coefficients, nsum, cache)
 
 
-@numba.njit(inline="always", fastmath=PAIR_FASTMATH)
-def _force_pairs(xi, yi, zi, fpi, qx, qy, qz, qf, gg, bx, by, bz):
-    """The force on one particle from its candidates (returned) and minus it on each of them."""
-    zero = np.float32(0.0)
-    fx = zero
-    fy = zero
-    fz = zero
-    for t in range(qx.shape[0]):
-        dx = xi - qx[t]
-        dy = yi - qy[t]
-        dz = zi - qz[t]
-        s = -(fpi + qf[t]) * gg[t]
-        px = s * dx
-        py = s * dy
-        pz = s * dz
-        fx += px
-        fy += py
-        fz += pz
-        bx[t] -= px
-        by[t] -= py
-        bz[t] -= pz
-    return fx, fy, fz
-
-
 @jit
 def _force_chunk(c, xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, fprime, cache, forces, virials):
     n = xs.shape[0] + PAD
@@ -234,22 +203,9 @@ def _force_chunk(c, xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, f
             ax[p] += fx + hx
             ay[p] += fy + hy
             az[p] += fz + hz
-        # Each slot's force into its particle, in double, and the cell's virial as
-        # sum_t u_t (x) F_t: equal to the sum over pairs of d (x) F since each pair adds
-        # +F and -F to two slots (u relative to the cell's first particle, as computed).
-        for t in range(m):
-            k = gj[t]
-            fx64, fy64, fz64 = np.float64(ax[t]), np.float64(ay[t]), np.float64(az[t])
-            buffer[k, 0] += fx64
-            buffer[k, 1] += fy64
-            buffer[k, 2] += fz64
-            ux, uy, uz = np.float64(gx[t]), np.float64(gy[t]), np.float64(gz[t])
-            wxx += ux * fx64
-            wyy += uy * fy64
-            wzz += uz * fz64
-            wxy += ux * fy64
-            wxz += ux * fz64
-            wyz += uy * fz64
+        # The slots' forces into their particles and the cell's virial (u relative to its first particle).
+        v = _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m)
+        wxx, wyy, wzz, wxy, wxz, wyz = wxx + v[0], wyy + v[1], wzz + v[2], wxy + v[3], wxz + v[4], wyz + v[5]
     virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
     virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
     virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz

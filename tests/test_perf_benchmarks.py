@@ -57,6 +57,15 @@ def test_mixed_pass_quick(tmp_path):
     assert len(counts) == 2 and min(counts) > 0  # both passes' pair loops on 8 floats
 
 
+def test_mixed_loops_quick(tmp_path):
+    run("mixed_loops.py", tmp_path)
+    table = (tmp_path / "loops.md").read_text()
+    assert table.count("_density_pairs") == 3 and table.count("_force_pairs") == 3 and "float32 sqrt" in table
+    slots = re.findall(r"\| 2000 \| \d+x\d+x\d+ \| ([\d.]+) \|", table)
+    # 13 rows of cells over nx + 4 of the nx columns of each x-row: 13 (nx + 4)/nx slots per particle
+    assert len(slots) == 1 and 10 < float(slots[0]) < 30
+
+
 def test_roofline_quick(tmp_path):
     run("roofline.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "roofline.csv")))

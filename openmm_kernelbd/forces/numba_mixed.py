@@ -120,16 +120,6 @@ def _sizes(cell_start, table, nx, chunk_rows):
     return entries, slots, most
 
 
-@jit(inline="always")
-def _copy_cell(gx, gy, gz, gj, xs, ys, zs, start, sx, sy, sz):
-    # The shift (image, minus the row's origin in y and z) is added in double, then rounded once.
-    for t in range(xs.shape[0]):
-        gx[t] = np.float32(xs[t] + sx)
-        gy[t] = np.float32(ys[t] + sy)
-        gz[t] = np.float32(zs[t] + sz)
-        gj[t] = np.int32(start + t)
-
-
 @jit()
 def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start):
     """Gather x-row ``row``'s 13 rows of cells (module docstring); returns the slot count.
@@ -154,10 +144,17 @@ def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj
         sx = lx * ((x - cx) // nx)
         for k in range(rows):
             cell = table[row, k, 0] + cx
-            start, end = cell_start[cell], cell_start[cell + 1]
-            stop = m + end - start
-            _copy_cell(gx[m:stop], gy[m:stop], gz[m:stop], gj[m:stop], xs[start:end], ys[start:end], zs[start:end], start, sx, shift_y[k], shift_z[k])
-            m = stop
+            sy, sz = shift_y[k], shift_z[k]
+            # A cell holds about 4 particles: indexed copies, on unsigned indices (numba
+            # then skips its negative-index wraparound), measured faster than slices.
+            slot = np.uint64(m)
+            for j in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
+                gx[slot] = np.float32(xs[j] + sx)
+                gy[slot] = np.float32(ys[j] + sy)
+                gz[slot] = np.float32(zs[j] + sz)
+                gj[slot] = np.int32(j)
+                slot += np.uint64(1)
+            m = np.int64(slot)
     slot_start[nx + 2 * REACH] = m
     big = np.float32(BIG)
     key[:m] = big
@@ -224,9 +221,11 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
             cell = table[row, 0, 0] + cx
             lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
             k = hi - lo
+            # the cell's particles share their candidates: the slices are made once
+            px, py, pz, pk, pw = gx[lo:hi], gy[lo:hi], gz[lo:hi], key[lo:hi], gw[lo:hi]
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
-                gw[s] += _density_pairs(gx[s], gy[s], gz[s], key[s], gx[lo:hi], gy[lo:hi], gz[lo:hi], key[lo:hi], gw[lo:hi], cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
+                gw[s] += _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
                 count += k
         for t in range(m):
             buffer[gj[t]] += np.float64(gw[t])
@@ -259,6 +258,31 @@ def _force_pairs(xi, yi, zi, fpi, qx, qy, qz, qf, gg, bx, by, bz):
     return fx, fy, fz
 
 
+@jit(inline="always")
+def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
+    """Add slots 0..m-1's float32 forces into their particles' float64 ``buffer`` rows and return
+    the slots' virial sum u (x) F as (xx, yy, zz, xy, xz, yz).
+
+    That sum equals the sum over the gathered pairs of d (x) F: each pair added +F and -F
+    to two slots, and d is the difference of their coordinates u.
+    """
+    wxx = wyy = wzz = wxy = wxz = wyz = 0.0
+    for t in range(m):
+        j = gj[t]
+        fx, fy, fz = np.float64(ax[t]), np.float64(ay[t]), np.float64(az[t])
+        buffer[j, 0] += fx
+        buffer[j, 1] += fy
+        buffer[j, 2] += fz
+        ux, uy, uz = np.float64(gx[t]), np.float64(gy[t]), np.float64(gz[t])
+        wxx += ux * fx
+        wyy += uy * fy
+        wzz += uz * fz
+        wxy += ux * fy
+        wxz += ux * fz
+        wyz += uy * fz
+    return wxx, wyy, wzz, wxy, wxz, wyz
+
+
 @jit(fastmath=PAIR_FASTMATH)
 def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
     """Pass 2 for the rows of chunk c: ``forces[c]`` (float64, cell order) and the chunk's virial."""
@@ -285,28 +309,16 @@ def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, 
             cell = table[row, 0, 0] + cx
             lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
             k = hi - lo
+            qx, qy, qz, qf, bx, by, bz = gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], ax[lo:hi], ay[lo:hi], az[lo:hi]
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
-                fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], cg[count : count + k], ax[lo:hi], ay[lo:hi], az[lo:hi])
+                fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], qx, qy, qz, qf, cg[count : count + k], bx, by, bz)
                 ax[s] += fx
                 ay[s] += fy
                 az[s] += fz
                 count += k
-        # Slot forces into particles, float64; the virial as the sum over slots of u (x) F,
-        # equal to the sum over pairs of d (x) F: each pair adds +F and -F to two of this row's slots.
-        for t in range(m):
-            j = gj[t]
-            fx64, fy64, fz64 = np.float64(ax[t]), np.float64(ay[t]), np.float64(az[t])
-            buffer[j, 0] += fx64
-            buffer[j, 1] += fy64
-            buffer[j, 2] += fz64
-            ux, uy, uz = np.float64(gx[t]), np.float64(gy[t]), np.float64(gz[t])
-            wxx += ux * fx64
-            wyy += uy * fy64
-            wzz += uz * fz64
-            wxy += ux * fy64
-            wxz += ux * fz64
-            wyz += uy * fz64
+        v = _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m)
+        wxx, wyy, wzz, wxy, wxz, wyz = wxx + v[0], wyy + v[1], wzz + v[2], wxy + v[3], wxz + v[4], wyz + v[5]
     virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
     virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
     virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
