@@ -66,6 +66,14 @@ def test_mixed_loops_quick(tmp_path):
     assert len(slots) == 1 and 10 < float(slots[0]) < 30
 
 
+def test_pressure_rounding_quick(tmp_path):
+    run("pressure_rounding.py", tmp_path)
+    rows = dict(re.findall(r"\| (numba|numba-mixed|customgb) \| ([-+.e\d]+) \|", (tmp_path / "pressure_rounding.md").read_text()))
+    assert set(rows) == {"numba", "numba-mixed", "customgb"}
+    # double precision: the central difference's truncation over a 1e-4 step (~1e-8) and round-off
+    assert abs(float(rows["numba"])) < 1e-6
+
+
 def test_roofline_quick(tmp_path):
     run("roofline.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "roofline.csv")))
