@@ -173,11 +173,13 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--nc", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=40)
+    parser.add_argument("--backends-only", action="store_true",
+                        help="time the package's two backends only, without the trials between their calls")
     args = parser.parse_args(argv)
     variants = VARIANTS
-    if args.quick:
-        # the package's two backends only: the trials' kernels take most of a minute to compile
-        args.sizes, args.nc, args.repeats = [600], 32, 3
+    if args.quick:  # the trials' kernels take most of a minute to compile
+        args.sizes, args.nc, args.repeats, args.backends_only = [600], 32, 3, True
+    if args.backends_only:
         variants = {name: VARIANTS[name] for name in list(VARIANTS)[:2]}
     command = "python benchmarks/bench_mixed_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
     rows = run(args.sizes, args.nc, args.repeats, variants)

@@ -81,7 +81,7 @@ def _sqrt64(values, reps):
 def _gather_all(xs, ys, zs, box, nx, cell_start, table, most):
     gx, gy, gz = np.empty(most, np.float32), np.empty(most, np.float32), np.empty(most, np.float32)
     key, gj = np.empty(most, np.float32), np.empty(most, np.int32)
-    slot_start = np.empty(nx + 2 * numba_mixed.REACH + 1, np.int64)
+    slot_start = np.empty(nx + 1, np.int64)
     slots = 0
     for row in range(table.shape[0]):
         slots += numba_mixed._gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)

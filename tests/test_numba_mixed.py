@@ -3,9 +3,9 @@
 The bound is evaluated per particle from the configuration in numpy (pairs from a
 k-d tree, the kernel's polynomials from ``kernels.LUCY``), not from the code under
 test. A structural mistake moves a density by a whole pair's w, far above it:
-checked by hand to fail on a mask that counts a particle with itself (``pk >= ki``)
-and on ghosts before a row's start keyed +inf (pairs across the x boundary counted
-twice).
+checked by hand to fail on a mask that counts a particle with itself (``pk >= ki``),
+on a left-boundary key that lets the own row's pairs through (counted twice), and on
+a virial that leaves out the box shift of the pairs met through the x boundary.
 """
 
 import math

@@ -62,8 +62,8 @@ def test_mixed_loops_quick(tmp_path):
     table = (tmp_path / "loops.md").read_text()
     assert table.count("_density_pairs") == 3 and table.count("_force_pairs") == 3 and "float32 sqrt" in table
     slots = re.findall(r"\| 2000 \| \d+x\d+x\d+ \| ([\d.]+) \|", table)
-    # 13 rows of cells over nx + 4 of the nx columns of each x-row: 13 (nx + 4)/nx slots per particle
-    assert len(slots) == 1 and 10 < float(slots[0]) < 30
+    # every particle is gathered once by each of the 13 x-rows whose half stencil holds its row
+    assert slots == ["13.0"]
 
 
 def test_pressure_rounding_quick(tmp_path):

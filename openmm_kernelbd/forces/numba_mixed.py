@@ -11,22 +11,26 @@ timings are in docs/benchmarks/mixed_pass/.
 The layout. Particles are sorted into cells of edge >= rc/2 (``cell_pass``,
 x fastest), so an x-row of cells (fixed y and z cell, every x) is contiguous.
 For each x-row, the 13 x-rows of its half stencil (its own and the 12 with a
-larger (z, y) offset) are gathered once, with two ghost cells at each x end
-(periodic images), x-major: for each x cell the own row's cell first, then the
-12 others. The half-stencil partners of every particle of cell x are then the
-contiguous slots of x cells x-2 .. x+2, about 250 of them at Nc = 128: one
-loop per particle. A key per slot masks the pairs the own row would count
-twice: the particle's index within the row for own-row slots (counted when
-above the visiting particle's), +inf for the other rows and for the ghosts
-past the row's end, -inf for the ghosts before its start.
+larger (z, y) offset) are gathered once, x-major: for each x cell the own
+row's cell first, then the 12 others. The half-stencil partners of every
+particle of cell x are then the slots of x cells x-2 .. x+2, about 250 of them
+at Nc = 128: one contiguous loop per particle, or two next to the periodic x
+boundary, where the particle meets the cells at the row's other end with its x
+shifted by a box length (no ghost cells are copied). A key per slot masks the
+pairs the own row would count twice: the particle's index within the row for
+own-row slots (counted when above the visiting particle's), +inf for the
+other rows; through the boundary on the left the visiting key is above every
+own-row slot (those pairs are counted from the row's other end), on the right
+below all of them.
 
 Precision. The gathered coordinates are float32: x as in the box (so its
-rounding grows with the box edge), y and z relative to one particle of the
-row. Distances, r, w(r) and w'(r)/r are float32; a particle's sum over one
+rounding grows with the box edge; a shifted x is shifted in double, then
+rounded), y and z relative to one particle of the row. Distances, r, w(r) and w'(r)/r are float32; a particle's sum over one
 loop and a slot's sum over one row's visits are float32; each particle's
 kernel sum and force are float64 from there on, and so is the virial (each
 row's sum over its slots of u (x) F, which equals the sum over its pairs of
-d (x) F). Pass 1 caches w'/r for every candidate (zero where masked) in the
+d (x) F, plus the box shift times the force of the pairs met through the x
+boundary). Pass 1 caches w'/r for every candidate (zero where masked) in the
 order pass 2 visits them, and the gathered rows, which pass 2 reads back.
 
 It needs a kernel whose w'(r)/r is a polynomial (Lucy's: no 1/r term) and,
@@ -59,9 +63,12 @@ from .numba_eos import KernelDensityComputation
 REACH = 2
 #: The fewest cells per axis the x-row layout works with: 2 REACH + 1 distinct cells.
 MIN_CELLS = 2 * REACH + 1
-#: A slot key above every particle's index (other rows, ghosts past the row's end); its
-#: negative is below every index (ghosts before the row's start).
+#: The key of every slot outside the own row: above every visiting particle's key.
 BIG = np.float32(3.0e38)
+#: A visiting particle's key for the partners it meets through the x boundary on the left
+#: (cells at the row's far end): above every own-row slot's key, whose pairs the own row
+#: counts from its other end, and below the other rows' BIG.
+LEFT_KEY = np.float32(1.0e30)
 #: Rows of the gathered arrays start this many float32s apart modulo 4 KiB (1088
 #: bytes): arrays the pair loops read at the same index then never share a 4 KiB offset,
 #: at which the CPU's check of loads against earlier stores stalls (4K aliasing).
@@ -99,24 +106,26 @@ def _sizes(cell_start, table, nx, chunk_rows):
     entries = np.zeros(chunks, dtype=np.int64)
     slots = np.zeros(chunks, dtype=np.int64)
     most = 0
-    block = np.empty(nx + 2 * REACH, dtype=np.int64)
+    block = np.empty(nx, dtype=np.int64)
     for c in range(chunks):
         for row in range(chunk_rows[c], chunk_rows[c + 1]):
             row_slots = 0
-            for b in range(nx + 2 * REACH):
-                cx = (b - REACH) % nx
+            for cx in range(nx):
                 count = 0
                 for k in range(table.shape[1]):
                     cell = table[row, k, 0] + cx
                     count += cell_start[cell + 1] - cell_start[cell]
-                block[b] = count
+                block[cx] = count
                 row_slots += count
             most = max(most, row_slots)
             slots[c] += row_slots
             first_cell = table[row, 0, 0]
             for cx in range(nx):
                 own = cell_start[first_cell + cx + 1] - cell_start[first_cell + cx]
-                entries[c] += own * block[cx : cx + 2 * REACH + 1].sum()
+                candidates = 0
+                for x in range(cx - REACH, cx + REACH + 1):
+                    candidates += block[x % nx]
+                entries[c] += own * candidates
     return entries, slots, most
 
 
@@ -124,9 +133,9 @@ def _sizes(cell_start, table, nx, chunk_rows):
 def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start):
     """Gather x-row ``row``'s 13 rows of cells (module docstring); returns the slot count.
 
-    ``slot_start[b]`` is the first slot of x block b (the cells at x = b - REACH).
+    ``slot_start[x]`` is the first slot of x block x (the 13 cells at x).
     """
-    lx, ly, lz = box[0], box[1], box[2]
+    ly, lz = box[1], box[2]
     first = cell_start[table[row, 0, 0]]  # the row's first particle: the keys count from it
     origin = min(first, xs.shape[0] - 1)  # any particle will do as the origin (the row may be empty)
     y0, z0 = ys[origin], zs[origin]
@@ -137,11 +146,8 @@ def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj
         shift_y[k] = ly * table[row, k, 1] - y0
         shift_z[k] = lz * table[row, k, 2] - z0
     m = 0
-    for b in range(nx + 2 * REACH):
-        slot_start[b] = m
-        x = b - REACH
-        cx = x % nx
-        sx = lx * ((x - cx) // nx)
+    for cx in range(nx):
+        slot_start[cx] = m
         for k in range(rows):
             cell = table[row, k, 0] + cx
             sy, sz = shift_y[k], shift_z[k]
@@ -149,21 +155,38 @@ def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj
             # then skips its negative-index wraparound), measured faster than slices.
             slot = np.uint64(m)
             for j in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
-                gx[slot] = np.float32(xs[j] + sx)
+                gx[slot] = np.float32(xs[j])
                 gy[slot] = np.float32(ys[j] + sy)
                 gz[slot] = np.float32(zs[j] + sz)
                 gj[slot] = np.int32(j)
                 slot += np.uint64(1)
             m = np.int64(slot)
-    slot_start[nx + 2 * REACH] = m
-    big = np.float32(BIG)
-    key[:m] = big
-    for b in range(nx + REACH):  # the own row's slots (first in each block) up to x = nx - 1
-        cell = table[row, 0, 0] + (b - REACH) % nx
+    slot_start[nx] = m
+    key[:m] = BIG
+    for cx in range(nx):  # the own row's slots, first in each block: their index in the row
+        cell = table[row, 0, 0] + cx
         start = cell_start[cell]
         for t in range(cell_start[cell + 1] - start):
-            key[slot_start[b] + t] = -big if b < REACH else np.float32(start + t - first)
+            key[slot_start[cx] + t] = np.float32(start + t - first)
     return m
+
+
+@jit(inline="always")
+def _candidates(cx, nx, slot_start):
+    """The candidate slots of the particles of cell cx: the blocks x = cx - 2 .. cx + 2, as a
+    direct run ``lo:hi`` and a run ``wlo:whi`` through the periodic x boundary.
+
+    ``side`` is -1 when the wrapped blocks lie left of x = 0 (at the row's end), +1 when they
+    lie past x = nx - 1 (at its start), 0 when there are none (``wlo == whi``). A particle
+    meets the wrapped run with its x shifted by ``-side`` box lengths.
+    """
+    first, last = cx - REACH, cx + REACH
+    lo, hi = slot_start[max(first, 0)], slot_start[min(last, nx - 1) + 1]
+    if first < 0:
+        return lo, hi, slot_start[nx + first], slot_start[nx], -1
+    if last >= nx:
+        return lo, hi, slot_start[0], slot_start[last - nx + 1], 1
+    return lo, hi, lo, lo, 0
 
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
@@ -217,16 +240,24 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
         offset += m
         gw[:m] = zero
         for cx in range(nx):
-            own = slot_start[cx + REACH]
+            own = slot_start[cx]
             cell = table[row, 0, 0] + cx
-            lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
-            k = hi - lo
+            lo, hi, wlo, whi, side = _candidates(cx, nx, slot_start)
+            k, wk = hi - lo, whi - wlo
             # the cell's particles share their candidates: the slices are made once
             px, py, pz, pk, pw = gx[lo:hi], gy[lo:hi], gz[lo:hi], key[lo:hi], gw[lo:hi]
+            qx, qy, qz, qk, qw = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], key[wlo:whi], gw[wlo:whi]
+            wrapped_key = LEFT_KEY if side < 0 else -BIG  # left: not the own row's slots; right: all
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
-                gw[s] += _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
+                ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
                 count += k
+                if wk:
+                    # x shifted in double from the sorted coordinate, then rounded once
+                    xi = np.float32(xs[gj[s]] - side * box[0])
+                    ni += _density_pairs(xi, gy[s], gz[s], wrapped_key, qx, qy, qz, qk, qw, cg[count : count + wk], cutoff2, w_coefficients, g_coefficients)
+                    count += wk
+                gw[s] += ni
         for t in range(m):
             buffer[gj[t]] += np.float64(gw[t])
 
@@ -284,7 +315,7 @@ def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
 
 
 @jit(fastmath=PAIR_FASTMATH)
-def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
     """Pass 2 for the rows of chunk c: ``forces[c]`` (float64, cell order) and the chunk's virial."""
     buffer = forces[c]
     buffer[:, :] = 0.0
@@ -294,7 +325,7 @@ def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, 
     count = 0
     for row in range(chunk_rows[c], chunk_rows[c + 1]):
         slot_start = block_start[row]
-        offset, m = row_offset[row], block_start[row, nx + 2 * REACH]
+        offset, m = row_offset[row], block_start[row, nx]
         gx, gy, gz = gathered[0, c, offset : offset + m], gathered[1, c, offset : offset + m], gathered[2, c, offset : offset + m]
         gj = gathered[3, c, offset : offset + m].view(np.int32)
         # Rows 4-7 held pass 1's keys and sums: now f' and the slots' forces.
@@ -305,18 +336,29 @@ def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, 
         ay[:m] = zero
         az[:m] = zero
         for cx in range(nx):
-            own = slot_start[cx + REACH]
+            own = slot_start[cx]
             cell = table[row, 0, 0] + cx
-            lo, hi = slot_start[cx], slot_start[cx + 2 * REACH + 1]
-            k = hi - lo
+            lo, hi, wlo, whi, side = _candidates(cx, nx, slot_start)
+            k, wk = hi - lo, whi - wlo
             qx, qy, qz, qf, bx, by, bz = gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], ax[lo:hi], ay[lo:hi], az[lo:hi]
+            rx, ry, rz, rf, cx_, cy_, cz_ = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], gf[wlo:whi], ax[wlo:whi], ay[wlo:whi], az[wlo:whi]
+            shift = -side * lx
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
                 fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], qx, qy, qz, qf, cg[count : count + k], bx, by, bz)
+                count += k
+                if wk:
+                    xi = np.float32(xs[gj[s]] + shift)
+                    hx, hy, hz = _force_pairs(xi, gy[s], gz[s], gf[s], rx, ry, rz, rf, cg[count : count + wk], cx_, cy_, cz_)
+                    count += wk
+                    fx, fy, fz = fx + hx, fy + hy, fz + hz
+                    # these pairs' d is (u_i + shift) - u_j: the slots' sum below misses shift (x) F
+                    wxx += shift * np.float64(hx)
+                    wxy += shift * np.float64(hy)
+                    wxz += shift * np.float64(hz)
                 ax[s] += fx
                 ay[s] += fy
                 az[s] += fz
-                count += k
         v = _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m)
         wxx, wyy, wzz, wxy, wxz, wyz = wxx + v[0], wyy + v[1], wzz + v[2], wxy + v[3], wxz + v[4], wyz + v[5]
     virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
@@ -325,9 +367,9 @@ def _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, 
 
 
 @jit(parallel=True)
-def _force_pass(nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+def _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
     for c in numba.prange(chunk_rows.shape[0] - 1):
-        _force_chunk(c, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
+        _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
 
 
 class MixedPrecisionComputation(KernelDensityComputation):
@@ -357,7 +399,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
             self._row_grid = tuple(n_cells)
             self._rows = (
                 table, nx, np.linspace(0, rows, chunks + 1).round().astype(np.int64),
-                np.empty((rows, nx + 2 * REACH + 1), dtype=np.int64), np.empty(rows, dtype=np.int64),
+                np.empty((rows, nx + 1), dtype=np.int64), np.empty(rows, dtype=np.int64),
                 tuple(np.float32(v) for v in self._w_poly), tuple(np.float32(v) for v in self._g_poly),
                 np.float32(self.cutoff**2),
             )  # fmt: skip
@@ -378,7 +420,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
             self._gathered = _staggered(8 * chunks, int(1.1 * slots.max()) + most).reshape(8, chunks, -1)
         nsum = np.empty((chunks, len(sorted_positions[0])))
         _density_pass(*sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset)
-        self._row_cells = cell_start  # what pass 2 reads with the gathered rows
+        self._row_cells = (cell_start, sorted_positions[0], float(box[0]))  # what pass 2 reads with the gathered rows
         return nsum.sum(axis=0)  # fixed order over chunks
 
     def _sorted_forces(self, fprime):
@@ -387,7 +429,8 @@ class MixedPrecisionComputation(KernelDensityComputation):
         table, nx, chunk_rows, block_start, row_offset = self._rows[:5]
         forces = np.empty((self._n_chunks, len(fprime), 3))
         virials = np.empty((self._n_chunks, 3, 3))
-        _force_pass(nx, self._row_cells, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
+        cell_start, xs, lx = self._row_cells
+        _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
         return forces, virials.sum(axis=0)
 
 
