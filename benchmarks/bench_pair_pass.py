@@ -18,6 +18,7 @@ OpenMM's particles sorted in space (a persistent permutation) could buy.
 
     python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
     python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
+    python benchmarks/bench_pair_pass.py --mixed --threads 1 2 --out docs/benchmarks/mixed_pass/threads   # numba-mixed
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
 Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
@@ -43,6 +44,7 @@ import openmm_kernelbd.forces
 from openmm_kernelbd.scripting import script_parser
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
+from openmm_kernelbd.forces.numba_mixed import MixedPrecisionComputation
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 
@@ -99,9 +101,9 @@ def cell_order(computation, positions, box):
     return sort_into_cells(np.ascontiguousarray(positions), box, computation._cells(box))[3]
 
 
-def run(sizes, nc, before, threads, repeats, locality=False, out=print):
+def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=False):
     rows = []
-    classes = {"this tree": KernelDensityComputation}
+    classes = {"this tree": MixedPrecisionComputation if mixed else KernelDensityComputation}
     if before:
         classes = {f"before ({before})": load_before(before), **classes}
     for n_particles in sizes:
@@ -180,11 +182,12 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="numba thread counts, each timed")
     parser.add_argument("--locality", action="store_true", help="also time this tree on the positions put in cell order")
     parser.add_argument("--repeats", type=int, default=40)
+    parser.add_argument("--mixed", action="store_true", help="time the numba-mixed backend's computation as 'this tree'")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True
     command = "python benchmarks/bench_pair_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality)
+    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality, mixed=args.mixed)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine()))
     with open(args.out / "pair_pass.csv", "w", newline="") as handle:

@@ -10,7 +10,8 @@ numba        compiled cell-list passes in an              every platform, but
              ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
 numba-mixed  the same in mixed precision: float32 pairs,  as numba
              float64 sums (``numba_mixed.py``,
-             docs/precision.md), about 1.7x faster
+             docs/precision.md), 1.8-1.9x faster
+             (docs/benchmarks/mixed_pass/)
 ===========  ===========================================  ==================
 
 The opt-in terms live beside them, one module each, every one a
