@@ -55,15 +55,16 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 def packed_float_instructions() -> dict:
     """Packed-float square roots (pass 1) and multiplies (pass 2) on ymm registers in the mixed backend's pair loops.
 
-    Its chunk kernels are called only from its parallel passes and come from numba's
-    on-disk cache, which keeps no assembly: each is compiled again here without the
-    cache, for the signature of its pass with the chunk index in front.
+    Its chunk kernels come from numba's on-disk cache, which keeps no assembly: each is
+    compiled again here without the cache, for the signatures it was called with (from
+    Python on one thread; on several, from its parallel pass, with the chunk index in front).
     """
 
     def count(chunk, parallel_pass, pattern):
         fresh = numba.njit(fastmath=PAIR_FASTMATH)(chunk.py_func)
-        for signature in parallel_pass.signatures:
-            fresh.compile((numba.types.int64, *signature))
+        signatures = chunk.signatures or [(numba.types.int64, *signature) for signature in parallel_pass.signatures]
+        for signature in signatures:
+            fresh.compile(signature)
         return sum(len(re.findall(pattern, asm)) for asm in fresh.inspect_asm().values())
 
     return {

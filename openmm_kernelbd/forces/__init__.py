@@ -10,7 +10,7 @@ numba        compiled cell-list passes in an              every platform, but
              ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
 numba-mixed  the same in mixed precision: float32 pairs,  as numba
              float64 sums (``numba_mixed.py``,
-             docs/precision.md), 1.8-1.9x faster
+             docs/precision.md), 1.9-2.0x faster
              (docs/benchmarks/mixed_pass/)
 ===========  ===========================================  ==================
 

@@ -304,6 +304,21 @@ def _density_pass(xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_roun
         )  # fmt: skip
 
 
+def run_chunks(parallel_pass, chunk_pass, chunks: int, *arguments) -> None:
+    """Run a pass over its ``chunks`` chunks: ``parallel_pass(*arguments)`` (numba's ``prange``
+    over ``chunk_pass``) on several threads, a plain loop of ``chunk_pass(c, *arguments)`` on one.
+
+    Same chunks, same order, so the same result to the bit. On one thread the parallel
+    region's set-up is pure cost: 45-50 us a call at N = 2000, a tenth of the mixed pass 1
+    (docs/benchmarks/mixed_pass/README.md).
+    """
+    if numba.get_num_threads() == 1:
+        for c in range(chunks):
+            chunk_pass(c, *arguments)
+    else:
+        parallel_pass(*arguments)
+
+
 @jit()
 def _sum_chunks(buffers):
     """``buffers.sum(axis=0)``, chunk by chunk in a fixed order.
@@ -587,7 +602,8 @@ class CellPairPass:
         pair_last = np.empty(n, dtype=np.int64)
         pair_count = np.zeros(chunks, dtype=np.int64)
         while True:
-            _density_pass(
+            run_chunks(
+                _density_pass, _density_chunk, chunks,
                 *sorted_positions, box, n_cells, cell_start, *self._stencil,
                 chunk_cells, self.cutoff**2, self._w_poly, self._g_poly, self._g_inverse,
                 nsum, pair_first, pair_last, self._pair_j, self._pair_v, pair_count,

@@ -39,55 +39,61 @@ import openmm
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
 from . import live
-from .cell_pass import PAIR_FASTMATH, CellPairPass, jit, sort_into_cells, unsort_forces
+from .cell_pass import PAIR_FASTMATH, CellPairPass, jit, run_chunks, sort_into_cells, unsort_forces
 from .customgb import CW
 
 
-@jit(parallel=True, fastmath=PAIR_FASTMATH)
-def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials):
-    """Pass 2: ``forces[c, k, :]`` per chunk from the pair cache and ``fprime = Cw df/dn``,
+@jit(fastmath=PAIR_FASTMATH)
+def _force_chunk(c, chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials):
+    """Pass 2 for chunk c: ``forces[c, k, :]`` from the pair cache and ``fprime = Cw df/dn``,
     and the chunk's virial ``virials[c, a, b] = sum d_a F_b`` (F the force on i from j)."""
+    buffer = forces[c]
+    buffer[:, :] = 0.0
+    cj, cv = pair_j[c], pair_v[c]
+    wxx = 0.0
+    wyy = 0.0
+    wzz = 0.0
+    wxy = 0.0
+    wxz = 0.0
+    wyz = 0.0
+    for i in range(chunk_first[c], chunk_first[c + 1]):
+        fpi = fprime[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for p in range(pair_first[i], pair_last[i]):
+            j = cj[p]
+            s = -(fpi + fprime[j]) * cv[p, 3]
+            dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
+            px = s * dx
+            py = s * dy
+            pz = s * dz
+            fx += px
+            fy += py
+            fz += pz
+            buffer[j, 0] -= px
+            buffer[j, 1] -= py
+            buffer[j, 2] -= pz
+            # A central force: the tensor d (x) F = s d (x) d is symmetric.
+            wxx += dx * px
+            wyy += dy * py
+            wzz += dz * pz
+            wxy += dx * py
+            wxz += dx * pz
+            wyz += dy * pz
+        buffer[i, 0] += fx
+        buffer[i, 1] += fy
+        buffer[i, 2] += fz
+    virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
+    virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
+    virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
+
+
+@jit(parallel=True)
+def _force_pass(chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials):
+    """Pass 2 over every chunk, in parallel (see ``_force_chunk``)."""
     for c in numba.prange(chunk_first.shape[0] - 1):
-        buffer = forces[c]
-        buffer[:, :] = 0.0
-        cj, cv = pair_j[c], pair_v[c]
-        wxx = 0.0
-        wyy = 0.0
-        wzz = 0.0
-        wxy = 0.0
-        wxz = 0.0
-        wyz = 0.0
-        for i in range(chunk_first[c], chunk_first[c + 1]):
-            fpi = fprime[i]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for p in range(pair_first[i], pair_last[i]):
-                j = cj[p]
-                s = -(fpi + fprime[j]) * cv[p, 3]
-                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
-                px = s * dx
-                py = s * dy
-                pz = s * dz
-                fx += px
-                fy += py
-                fz += pz
-                buffer[j, 0] -= px
-                buffer[j, 1] -= py
-                buffer[j, 2] -= pz
-                # A central force: the tensor d (x) F = s d (x) d is symmetric.
-                wxx += dx * px
-                wyy += dy * py
-                wzz += dz * pz
-                wxy += dx * py
-                wxz += dx * pz
-                wyz += dy * pz
-            buffer[i, 0] += fx
-            buffer[i, 1] += fy
-            buffer[i, 2] += fz
-        virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
-        virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
-        virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
+        _force_chunk(c, chunk_first, fprime, pair_first, pair_last, pair_j, pair_v, forces, virials)
 
 
 class KernelDensityComputation(CellPairPass):
@@ -211,7 +217,7 @@ class KernelDensityComputation(CellPairPass):
         chunk_first, pair_first, pair_last = self._pass_state
         forces = np.empty((self._n_chunks, len(fprime), 3))
         virials = np.empty((self._n_chunks, 3, 3))
-        _force_pass(chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces, virials)
+        run_chunks(_force_pass, _force_chunk, self._n_chunks, chunk_first, fprime, pair_first, pair_last, self._pair_j, self._pair_v, forces, virials)
         return forces, virials.sum(axis=0)  # fixed order over chunks
 
 

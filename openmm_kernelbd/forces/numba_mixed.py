@@ -55,7 +55,7 @@ import openmm
 from ..fluid import Fluid
 from ..kernels import PolynomialKernel
 from . import live
-from .cell_pass import PAIR_FASTMATH, jit
+from .cell_pass import PAIR_FASTMATH, jit, run_chunks
 from .customgb import CW
 from .numba_eos import KernelDensityComputation
 
@@ -419,7 +419,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
             # keys and kernel sums, which pass 2 overwrites with f' and the slots' forces.
             self._gathered = _staggered(8 * chunks, int(1.1 * slots.max()) + most).reshape(8, chunks, -1)
         nsum = np.empty((chunks, len(sorted_positions[0])))
-        _density_pass(*sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset)
+        run_chunks(_density_pass, _density_chunk, chunks, *sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset)
         self._row_cells = (cell_start, sorted_positions[0], float(box[0]))  # what pass 2 reads with the gathered rows
         return nsum.sum(axis=0)  # fixed order over chunks
 
@@ -430,7 +430,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
         forces = np.empty((self._n_chunks, len(fprime), 3))
         virials = np.empty((self._n_chunks, 3, 3))
         cell_start, xs, lx = self._row_cells
-        _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
+        run_chunks(_force_pass, _force_chunk, self._n_chunks, xs, lx, nx, cell_start, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
         return forces, virials.sum(axis=0)
 
 
