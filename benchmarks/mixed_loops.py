@@ -6,7 +6,10 @@
   ones (what a run of cells holds);
 - a float32 square root on 8 lanes against a float64 one on 4;
 - the per-row gather (``_gather_row``) over every x-row of the benchmark scene, in ns
-  per gathered slot, with the slots per particle.
+  per gathered slot, with the slots per particle;
+- pass 1 entered through numba's parallel region (``_density_pass``, ``prange`` over one
+  chunk) against a plain call of its chunk kernel (what ``cell_pass.run_chunks`` does on
+  one thread), in us per call.
 
 One thread, CPU time, best of ``--repeats``.
 
@@ -135,6 +138,27 @@ def gathers(sizes, repeats):
     return rows
 
 
+def parallel_region(sizes, repeats):
+    """us per pass-1 call at each N: through the parallel region, and the chunk kernel called directly."""
+    rows = []
+    for n_particles in sizes:
+        model, positions, box = scene(n_particles, 128)
+        computation = MixedPrecisionComputation(model.fluid, model.kernel, model.rc, threads=1)
+        computation.energy_and_forces(positions, box, model.cw)  # sizes the buffers
+        n_cells = computation._cells(box)
+        table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = computation._setup(n_cells)
+        xs, ys, zs, order, cell_start = sort_into_cells(np.ascontiguousarray(positions), box, n_cells)
+        nsum = np.empty((len(chunk_rows) - 1, n_particles))
+        arguments = (xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum,
+                     computation._cache32, computation._gathered, block_start, row_offset)  # fmt: skip
+        numba_mixed._density_pass(*arguments)
+        numba_mixed._density_chunk(0, *arguments)
+        region = best(lambda: numba_mixed._density_pass(*arguments), repeats)
+        direct = best(lambda: [numba_mixed._density_chunk(c, *arguments) for c in range(len(chunk_rows) - 1)], repeats)
+        rows.append((n_particles, 1e6 * region, 1e6 * direct))
+    return rows
+
+
 def main(argv=None) -> int:
     parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "mixed_pass", quick="short loops, N = 2000 only, 2 repeats")
     parser.add_argument("--repeats", type=int, default=9)
@@ -145,6 +169,7 @@ def main(argv=None) -> int:
     loops = pair_loops([16, 32, 256], repeats, reps)
     roots = square_roots(repeats, max(1, reps // 10))
     gathered = gathers(sizes, repeats)
+    regions = parallel_region(sizes, max(repeats, 30) if not args.quick else 2)
     lines = [
         "# The mixed-precision pass in pieces (issue 24)",
         "",
@@ -168,6 +193,12 @@ def main(argv=None) -> int:
         "| N (Nc = 128) | cells | slots per particle | ns per slot |",
         "|---|---|---|---|",
         *[f"| {n} | {'x'.join(map(str, cells))} | {per:.1f} | {ns:.2f} |" for n, cells, per, ns in gathered],
+        "",
+        "## Pass 1 through numba's parallel region or called directly (one thread; best of at least 30)",
+        "",
+        "| N (Nc = 128) | `_density_pass` (prange), us | `_density_chunk` per chunk, us |",
+        "|---|---|---|",
+        *[f"| {n} | {region:.1f} | {direct:.1f} |" for n, region, direct in regions],
     ]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "loops.md").write_text("\n".join(lines) + "\n")
