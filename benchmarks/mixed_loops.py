@@ -131,7 +131,7 @@ def gathers(sizes, repeats):
         n_cells = computation._cells(box)
         table, nx, chunk_rows = computation._setup(n_cells)[:3]
         xs, ys, zs, order, cell_start = sort_into_cells(np.ascontiguousarray(positions), box, n_cells)
-        most = numba_mixed._sizes(cell_start, table, nx, chunk_rows)[2]
+        most = numba_mixed._slot_counts(cell_start, table, nx, chunk_rows)[1]
         slots = _gather_all(xs, ys, zs, box, nx, cell_start, table, most)
         seconds = best(lambda: _gather_all(xs, ys, zs, box, nx, cell_start, table, most), repeats)
         rows.append((n_particles, tuple(int(v) for v in n_cells), slots / n_particles, 1e9 * seconds / slots))
@@ -149,8 +149,9 @@ def parallel_region(sizes, repeats):
         table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = computation._setup(n_cells)
         xs, ys, zs, order, cell_start = sort_into_cells(np.ascontiguousarray(positions), box, n_cells)
         nsum = np.empty((len(chunk_rows) - 1, n_particles))
+        needed = np.zeros(len(chunk_rows) - 1, dtype=np.int64)
         arguments = (xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum,
-                     computation._cache32, computation._gathered, block_start, row_offset)  # fmt: skip
+                     computation._cache32, computation._gathered, block_start, row_offset, needed)  # fmt: skip
         numba_mixed._density_pass(*arguments)
         numba_mixed._density_chunk(0, *arguments)
         region = best(lambda: numba_mixed._density_pass(*arguments), repeats)

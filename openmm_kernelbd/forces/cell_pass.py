@@ -487,6 +487,7 @@ class CellPairPass:
         # Fixed for the process, not by the thread count, so that results do not depend on it.
         self._n_chunks = numba.config.NUMBA_NUM_THREADS
         self._grid = None
+        self._cells_of = (None, None)  # (box edges, grid) of the last call
         self._stencil = None
         self._allocate_cache(0)
         #: Shared by every pickled copy of this computation (forces.live).
@@ -574,6 +575,9 @@ class CellPairPass:
 
     def _cells(self, box: np.ndarray) -> np.ndarray:
         """The cell grid for this box; the stencil is rebuilt only when the grid changes."""
+        edges = box.tolist()
+        if edges == self._cells_of[0]:  # the same box as the last call (no barostat move since): nothing to check
+            return self._cells_of[1]
         if np.any(self.cutoff >= 0.5 * box):
             raise ValueError(
                 f"the kernel cutoff {self.cutoff:.4g} nm must be below half the box (edges {box} nm): "
@@ -584,7 +588,8 @@ class CellPairPass:
             axis_cell, axis_image, offsets, ordered, by_rounding = _half_stencil(grid, CELLS_PER_CUTOFF)
             run_start, runs = _cell_runs(np.array(grid, dtype=np.int64), axis_cell, axis_image, offsets, ordered)
             self._grid, self._stencil = grid, (run_start, runs, by_rounding)
-        return np.array(grid, dtype=np.int64)
+        self._cells_of = (edges, np.array(grid, dtype=np.int64))
+        return self._cells_of[1]
 
     def _pair_pass(self, sorted_positions, cell_start, box, n_cells):
         """Kernel sums (no self term, sorted order), the chunks' first particles and the pair cache bounds."""

@@ -100,33 +100,24 @@ def _staggered(rows, length):
 
 
 @jit()
-def _sizes(cell_start, table, nx, chunk_rows):
-    """Per chunk: the cache entries (every particle's candidates) and the slots it gathers; the most slots of one row."""
+def _slot_counts(cell_start, table, nx, chunk_rows):
+    """Per chunk, the slots its rows gather, and the most slots of one row.
+
+    An x-row's cells are consecutive in cell order, so each of the 13 rows a row gathers
+    counts with two lookups.
+    """
     chunks = chunk_rows.shape[0] - 1
-    entries = np.zeros(chunks, dtype=np.int64)
     slots = np.zeros(chunks, dtype=np.int64)
     most = 0
-    block = np.empty(nx, dtype=np.int64)
     for c in range(chunks):
         for row in range(chunk_rows[c], chunk_rows[c + 1]):
             row_slots = 0
-            for cx in range(nx):
-                count = 0
-                for k in range(table.shape[1]):
-                    cell = table[row, k, 0] + cx
-                    count += cell_start[cell + 1] - cell_start[cell]
-                block[cx] = count
-                row_slots += count
+            for k in range(table.shape[1]):
+                first_cell = table[row, k, 0]
+                row_slots += cell_start[first_cell + nx] - cell_start[first_cell]
             most = max(most, row_slots)
             slots[c] += row_slots
-            first_cell = table[row, 0, 0]
-            for cx in range(nx):
-                own = cell_start[first_cell + cx + 1] - cell_start[first_cell + cx]
-                candidates = 0
-                for x in range(cx - REACH, cx + REACH + 1):
-                    candidates += block[x % nx]
-                entries[c] += own * candidates
-    return entries, slots, most
+    return slots, most
 
 
 @jit()
@@ -222,11 +213,16 @@ def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficie
 
 
 @jit(fastmath=PAIR_FASTMATH)
-def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset):
-    """Pass 1 for the rows of chunk c: ``nsum[c]`` (float64, cell order), the w'/r cache and the gathered rows."""
+def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed):
+    """Pass 1 for the rows of chunk c: ``nsum[c]`` (float64, cell order), the w'/r cache and the gathered rows.
+
+    ``needed[c]`` is the cache entries the chunk wanted. Past the cache's capacity it stops
+    computing pairs and only counts them: the caller then grows the cache and runs it again.
+    """
     buffer = nsum[c]
     buffer[:] = 0.0
     cg = cache[c]
+    capacity = cg.shape[0]
     zero = np.float32(0.0)
     count = 0
     offset = 0
@@ -250,6 +246,9 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
             wrapped_key = LEFT_KEY if side < 0 else -BIG  # left: not the own row's slots; right: all
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
+                if count + k + wk > capacity:
+                    count += k + wk
+                    continue
                 ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
                 count += k
                 if wk:
@@ -260,12 +259,13 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
                 gw[s] += ni
         for t in range(m):
             buffer[gj[t]] += np.float64(gw[t])
+    needed[c] = count
 
 
 @jit(parallel=True)
-def _density_pass(xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset):
+def _density_pass(xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed):
     for c in numba.prange(chunk_rows.shape[0] - 1):
-        _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset)
+        _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed)
 
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
@@ -411,15 +411,22 @@ class MixedPrecisionComputation(KernelDensityComputation):
             return super()._density_sums(sorted_positions, cell_start, box, n_cells)
         table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = self._setup(n_cells)
         chunks = self._n_chunks
-        entries, slots, most = _sizes(cell_start, table, nx, chunk_rows)
-        if getattr(self, "_cache32", None) is None or self._cache32.shape[1] < entries.max():
-            self._cache32 = np.empty((chunks, int(1.1 * entries.max()) + 64), dtype=np.float32)
+        slots, most = _slot_counts(cell_start, table, nx, chunk_rows)
         if getattr(self, "_gathered", None) is None or self._gathered.shape[2] < slots.max() + most:
             # x, y, z (float32), the particle index (int32, in the float32 array), then pass 1's
             # keys and kernel sums, which pass 2 overwrites with f' and the slots' forces.
             self._gathered = _staggered(8 * chunks, int(1.1 * slots.max()) + most).reshape(8, chunks, -1)
+        if getattr(self, "_cache32", None) is None:
+            # each particle's candidates: 5 x 13 cells of the mean occupancy, and some room
+            per_cell = len(sorted_positions[0]) / float(np.prod(n_cells))
+            self._cache32 = np.empty((chunks, int(1.3 * 65 * per_cell * len(sorted_positions[0]) / chunks) + 64), dtype=np.float32)
         nsum = np.empty((chunks, len(sorted_positions[0])))
-        run_chunks(_density_pass, _density_chunk, chunks, *sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset)
+        needed = np.zeros(chunks, dtype=np.int64)
+        while True:
+            run_chunks(_density_pass, _density_chunk, chunks, *sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset, needed)
+            if needed.max() <= self._cache32.shape[1]:
+                break
+            self._cache32 = np.empty((chunks, int(1.2 * needed.max()) + 64), dtype=np.float32)
         self._row_cells = (cell_start, sorted_positions[0], float(box[0]))  # what pass 2 reads with the gathered rows
         return nsum.sum(axis=0)  # fixed order over chunks
 
