@@ -309,7 +309,7 @@ def run_chunks(parallel_pass, chunk_pass, chunks: int, *arguments) -> None:
     over ``chunk_pass``) on several threads, a plain loop of ``chunk_pass(c, *arguments)`` on one.
 
     Same chunks, same order, so the same result to the bit. On one thread the parallel
-    region's set-up is pure cost: 38 us a call at N = 2000, a tenth of the mixed pass 1
+    region's set-up is pure cost: 42 us a call at N = 2000, a tenth of the mixed pass 1
     (docs/benchmarks/mixed_pass/loops.md).
     """
     if numba.get_num_threads() == 1:
