@@ -74,7 +74,7 @@ def bounds(model, positions, box, fprime, fprime_slope):
     s = fsum * np.abs(g(r))
     pair_df = s * D + fsum * (9 * U * abs_g(r) + np.abs(g.deriv()(r)) * dr) * r + 5 * U * s * r + (dfp[i] + dfp[j]) * np.abs(g(r)) * r
     df = per_particle(pair_df) + sums * U * per_particle(s * r)
-    dw = np.sum(rc * pair_df + D * s * r) + 2 * (x_extent + 4 * rc) * sums * U * 2 * np.sum(s * r)
+    dw = np.sum(rc * pair_df + D * s * r) + 2 * (x_extent + 4 * rc) * sums * U * np.sum(s * r)  # each pair in two slots
     return dn, df, dw
 
 
