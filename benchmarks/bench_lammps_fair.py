@@ -84,12 +84,12 @@ def _load_lammps():
     return lammps
 
 
-def scene(n_particles: int, nc: int):
-    """The numba backend's Simulation on one thread and the model (bench_force.build)."""
+def scene(n_particles: int, nc: int, backend: str = "numba"):
+    """The Simulation of a numba backend ('numba' or 'numba-mixed') on one thread and the model (bench_force.build)."""
     sys.path.insert(0, str(HERE))
     from bench_force import build
 
-    return build(n_particles, nc, "numba", 1)
+    return build(n_particles, nc, backend, 1)
 
 
 def single_step_displacements(simulation, steps: int) -> np.ndarray:
@@ -159,13 +159,13 @@ def cpu_per_step(step, k: int) -> tuple[float, float]:
     return (time.process_time() - cpu) / k, (time.perf_counter() - wall) / k
 
 
-def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module, workroot, out=print):
+def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module, workroot, out=print, backend="numba"):
     import openmm.unit as unit
 
     from openmm_kernelbd.model import initial_positions
 
     rows = []
-    model, simulation = scene(n_particles, nc)
+    model, simulation = scene(n_particles, nc, backend)
     box = simulation.topology.getPeriodicBoxVectors()[0][0].value_in_unit(unit.nanometer)
     positions = initial_positions(n_particles, box, method="random", seed=1)
     integrator = simulation.integrator
@@ -270,9 +270,11 @@ def run_size(n_particles, nc, skin_factors, scan_steps, repeats, seconds, module
     return rows
 
 
-def markdown(rows, command, machine, note) -> str:
+def markdown(rows, command, machine, note, backend="numba") -> str:
     lines = [
-        "# LAMMPS eam/alloy with a valid neighbour list, against the numba backend",
+        f"# LAMMPS eam/alloy with a valid neighbour list, against the {backend} backend",
+        "",
+        f"(The rows named `numba` are the `{backend}` backend's step.)" if backend != "numba" else "",
         "",
         f"Made by `{command}` on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.",
         "",
@@ -324,6 +326,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--seconds", type=float, default=0.6, help="CPU seconds of one code's turn in a round")
     parser.add_argument("--load-note", default="", help="a sentence on the machine's load, for the report")
+    parser.add_argument("--backend", default="numba", choices=["numba", "numba-mixed"], help="the package's backend to time")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.scan_steps, args.repeats, args.seconds = [500], 32, 10, 3, 0.02
@@ -331,10 +334,10 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_lammps_fair_") as tmp:
         for n in args.sizes:
-            rows += run_size(n, args.nc, args.skin_factors, args.scan_steps, args.repeats, args.seconds, module, Path(tmp))
+            rows += run_size(n, args.nc, args.skin_factors, args.scan_steps, args.repeats, args.seconds, module, Path(tmp), backend=args.backend)
     note = f"1-min load average before / after each phase in the tables. {args.load_note}".strip()
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "lammps_fair.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine(), note))
+    (args.out / "lammps_fair.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine(), note, args.backend))
     with open(args.out / "lammps_fair.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
