@@ -74,6 +74,14 @@ def test_pressure_rounding_quick(tmp_path):
     assert abs(float(rows["numba"])) < 1e-6
 
 
+def test_npt_backends_quick(tmp_path):
+    run("npt_backends.py", tmp_path)
+    rows = re.findall(r"\| (numba|numba-mixed) \| 1 \| ([.\d]+) \| ([.\d]+) \|", (tmp_path / "npt_backends.md").read_text())
+    assert [name for name, _, _ in rows] == ["numba", "numba-mixed"]
+    for _, density, error in rows:  # an NPT run near the EoS density (the quick run is short: within 10 %)
+        assert abs(float(density) - 1.0) < 0.1 and float(error) > 0
+
+
 def test_roofline_quick(tmp_path):
     run("roofline.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "roofline.csv")))
