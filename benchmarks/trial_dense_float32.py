@@ -18,9 +18,9 @@ changes two things:
 
 Sums stay in double where they leave a cell: each particle's kernel sum and
 force, and the virial, are float32 within one cell's visit (at most a few
-hundred terms) and added into float64 buffers after it. The error this
-leaves is derived in docs/benchmarks/mixed_pass/README.md and measured here
-against the package's double-precision pass on the same positions.
+hundred terms) and added into float64 buffers after it. ``bench_mixed_pass.py``
+measures its difference from the package's double-precision pass on the same
+positions (docs/precision.md derives the bound for the package's own layout).
 
 Only the Lucy kernel (w'/r a polynomial) and grids of at least 5 cells per
 axis. ``bench_mixed_pass.py`` times it against the package's passes; it was
@@ -29,7 +29,6 @@ stays a trial (docs/benchmarks/mixed_pass/README.md).
 """
 
 from __future__ import annotations
-
 
 import numba
 import numpy as np
