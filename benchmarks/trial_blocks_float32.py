@@ -33,7 +33,6 @@ loops of ~16 partners did not vectorise), so it stays a trial
 
 from __future__ import annotations
 
-
 import numba
 import numpy as np
 
