@@ -17,59 +17,65 @@ import numba
 import numpy as np
 
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, run_chunks, sort_into_cells, unsort_forces
 from .customgb import CHI, CW
+
+
+@jit()
+def _chi_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, species, w_coefficients, energies, forces, virials):
+    """For chunk c: ``sum w(r)`` over its A-B pairs, ``-sum (w'(r)/r) d`` per particle (sorted order)
+    and ``sum d_a F_b`` with F = -(w'(r)/r) d (all before the prefactor)."""
+    buffer = forces[c]
+    buffer[:, :] = 0.0
+    cj, cv = pair_j[c], pair_v[c]
+    energy = 0.0
+    wxx = 0.0
+    wyy = 0.0
+    wzz = 0.0
+    wxy = 0.0
+    wxz = 0.0
+    wyz = 0.0
+    for i in range(chunk_first[c], chunk_first[c + 1]):
+        si = species[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for p in range(pair_first[i], pair_last[i]):
+            j = cj[p]
+            if species[j] == si:
+                continue
+            dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
+            energy += horner(w_coefficients, math.sqrt(dx * dx + dy * dy + dz * dz))
+            g = cv[p, 3]
+            px = -g * dx
+            py = -g * dy
+            pz = -g * dz
+            fx += px
+            fy += py
+            fz += pz
+            buffer[j, 0] -= px
+            buffer[j, 1] -= py
+            buffer[j, 2] -= pz
+            wxx += dx * px
+            wyy += dy * py
+            wzz += dz * pz
+            wxy += dx * py
+            wxz += dx * pz
+            wyz += dy * pz
+        buffer[i, 0] += fx
+        buffer[i, 1] += fy
+        buffer[i, 2] += fz
+    energies[c] = energy
+    virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
+    virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
+    virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
 
 
 @jit(parallel=True)
 def _chi_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, species, w_coefficients, energies, forces, virials):
-    """Per chunk: ``sum w(r)`` over its A-B pairs, ``-sum (w'(r)/r) d`` per particle (sorted order)
-    and ``sum d_a F_b`` with F = -(w'(r)/r) d (all before the prefactor)."""
+    """``_chi_chunk`` for every chunk, in parallel."""
     for c in numba.prange(chunk_first.shape[0] - 1):
-        buffer = forces[c]
-        buffer[:, :] = 0.0
-        cj, cv = pair_j[c], pair_v[c]
-        energy = 0.0
-        wxx = 0.0
-        wyy = 0.0
-        wzz = 0.0
-        wxy = 0.0
-        wxz = 0.0
-        wyz = 0.0
-        for i in range(chunk_first[c], chunk_first[c + 1]):
-            si = species[i]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for p in range(pair_first[i], pair_last[i]):
-                j = cj[p]
-                if species[j] == si:
-                    continue
-                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
-                energy += horner(w_coefficients, math.sqrt(dx * dx + dy * dy + dz * dz))
-                g = cv[p, 3]
-                px = -g * dx
-                py = -g * dy
-                pz = -g * dz
-                fx += px
-                fy += py
-                fz += pz
-                buffer[j, 0] -= px
-                buffer[j, 1] -= py
-                buffer[j, 2] -= pz
-                wxx += dx * px
-                wyy += dy * py
-                wzz += dz * pz
-                wxy += dx * py
-                wxz += dx * pz
-                wyz += dy * pz
-            buffer[i, 0] += fx
-            buffer[i, 1] += fy
-            buffer[i, 2] += fz
-        energies[c] = energy
-        virials[c, 0, 0], virials[c, 1, 1], virials[c, 2, 2] = wxx, wyy, wzz
-        virials[c, 0, 1], virials[c, 0, 2], virials[c, 1, 2] = wxy, wxz, wyz
-        virials[c, 1, 0], virials[c, 2, 0], virials[c, 2, 1] = wxy, wxz, wyz
+        _chi_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, species, w_coefficients, energies, forces, virials)
 
 
 class ChiComputation(CellPairPass):
@@ -110,8 +116,8 @@ class ChiComputation(CellPairPass):
             energies = np.zeros(self._n_chunks)
             forces = np.empty((self._n_chunks, len(positions), 3))
             virials = np.empty((self._n_chunks, 3, 3))
-            _chi_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self.species[order],
-                      self._w_poly, energies, forces, virials)
+            run_chunks(_chi_pass, _chi_chunk, self._n_chunks, chunk_first, pair_first, pair_last, self._pair_j, self._pair_v,
+                       self.species[order], self._w_poly, energies, forces, virials)
             forces = unsort_forces(forces, order)
         scale = chi * self.prefactor * cw
         self.last_virial = scale * virials.sum(axis=0)

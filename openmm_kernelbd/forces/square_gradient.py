@@ -74,7 +74,7 @@ from .. import units
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
 from . import live
-from .cell_pass import CellPairPass, horner, jit, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, horner, jit, run_chunks, sort_into_cells, unsort_forces
 from ..terms import Term
 from .customgb import CW
 
@@ -111,80 +111,92 @@ def _sg_coefficients(kernel: PolynomialKernel, cutoff: float):
 # -- compiled passes over the pair cache (d = r_i - r_j and w'(r)/r per pair) -------------
 
 
+@jit()
+def _gradient_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, grads):
+    """``grads[c]`` = chunk c's share of ``sum_j (w'(r)/r) (r_i - r_j)`` per particle (sorted order)."""
+    buffer = grads[c]
+    buffer[:, :] = 0.0
+    cj, cv = pair_j[c], pair_v[c]
+    for i in range(chunk_first[c], chunk_first[c + 1]):
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for p in range(pair_first[i], pair_last[i]):
+            j = cj[p]
+            g = cv[p, 3]
+            ux, uy, uz = g * cv[p, 0], g * cv[p, 1], g * cv[p, 2]
+            gx += ux
+            gy += uy
+            gz += uz
+            buffer[j, 0] -= ux
+            buffer[j, 1] -= uy
+            buffer[j, 2] -= uz
+        buffer[i, 0] += gx
+        buffer[i, 1] += gy
+        buffer[i, 2] += gz
+
+
 @jit(parallel=True)
 def _gradient_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, grads):
-    """``grads[c]`` = chunk c's share of ``sum_j (w'(r)/r) (r_i - r_j)`` per particle (sorted order)."""
+    """``_gradient_chunk`` for every chunk, in parallel."""
     for c in numba.prange(chunk_first.shape[0] - 1):
-        buffer = grads[c]
-        buffer[:, :] = 0.0
-        cj, cv = pair_j[c], pair_v[c]
-        for i in range(chunk_first[c], chunk_first[c + 1]):
-            gx = 0.0
-            gy = 0.0
-            gz = 0.0
-            for p in range(pair_first[i], pair_last[i]):
-                j = cj[p]
-                g = cv[p, 3]
-                ux, uy, uz = g * cv[p, 0], g * cv[p, 1], g * cv[p, 2]
-                gx += ux
-                gy += uy
-                gz += uz
-                buffer[j, 0] -= ux
-                buffer[j, 1] -= uy
-                buffer[j, 2] -= uz
-            buffer[i, 0] += gx
-            buffer[i, 1] += gy
-            buffer[i, 2] += gz
+        _gradient_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, grads)
+
+
+@jit()
+def _sg_force_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, t_coefficients, cw, dadg, dadn, forces, virials):
+    """``forces[c]``: chunk c's share of ``F_ij = -Cw H(d)(c_i - c_j) - Cw (s_i + s_j)(w'/r) d``,
+    and ``virials[c, a, b]``: its share of ``sum_pairs d_a F_ij,b`` (not symmetric: F_ij is not along d)."""
+    buffer = forces[c]
+    buffer[:, :] = 0.0
+    cj, cv = pair_j[c], pair_v[c]
+    w = np.zeros((3, 3))
+    for i in range(chunk_first[c], chunk_first[c + 1]):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for p in range(pair_first[i], pair_last[i]):
+            j = cj[p]
+            dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            g = cv[p, 3]  # w'/r
+            vx = dadg[i, 0] - dadg[j, 0]
+            vy = dadg[i, 1] - dadg[j, 1]
+            vz = dadg[i, 2] - dadg[j, 2]
+            # H v = (w'/r) v + (w'' - w'/r) dhat (dhat . v); the second part vanishes at r = 0.
+            radial = 0.0
+            if r2 > 0.0:
+                radial = horner(t_coefficients, math.sqrt(r2)) * (dx * vx + dy * vy + dz * vz) / r2
+            scalar = (dadn[i] + dadn[j]) * g + radial
+            px = -cw * (g * vx + scalar * dx)
+            py = -cw * (g * vy + scalar * dy)
+            pz = -cw * (g * vz + scalar * dz)
+            fx += px
+            fy += py
+            fz += pz
+            buffer[j, 0] -= px
+            buffer[j, 1] -= py
+            buffer[j, 2] -= pz
+            w[0, 0] += dx * px
+            w[0, 1] += dx * py
+            w[0, 2] += dx * pz
+            w[1, 0] += dy * px
+            w[1, 1] += dy * py
+            w[1, 2] += dy * pz
+            w[2, 0] += dz * px
+            w[2, 1] += dz * py
+            w[2, 2] += dz * pz
+        buffer[i, 0] += fx
+        buffer[i, 1] += fy
+        buffer[i, 2] += fz
+    virials[c] = w
 
 
 @jit(parallel=True)
 def _sg_force_pass(chunk_first, pair_first, pair_last, pair_j, pair_v, t_coefficients, cw, dadg, dadn, forces, virials):
-    """``forces[c]``: chunk c's share of ``F_ij = -Cw H(d)(c_i - c_j) - Cw (s_i + s_j)(w'/r) d``,
-    and ``virials[c, a, b]``: its share of ``sum_pairs d_a F_ij,b`` (not symmetric: F_ij is not along d)."""
+    """``_sg_force_chunk`` for every chunk, in parallel."""
     for c in numba.prange(chunk_first.shape[0] - 1):
-        buffer = forces[c]
-        buffer[:, :] = 0.0
-        cj, cv = pair_j[c], pair_v[c]
-        w = np.zeros((3, 3))
-        for i in range(chunk_first[c], chunk_first[c + 1]):
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for p in range(pair_first[i], pair_last[i]):
-                j = cj[p]
-                dx, dy, dz = cv[p, 0], cv[p, 1], cv[p, 2]
-                r2 = dx * dx + dy * dy + dz * dz
-                g = cv[p, 3]  # w'/r
-                vx = dadg[i, 0] - dadg[j, 0]
-                vy = dadg[i, 1] - dadg[j, 1]
-                vz = dadg[i, 2] - dadg[j, 2]
-                # H v = (w'/r) v + (w'' - w'/r) dhat (dhat . v); the second part vanishes at r = 0.
-                radial = 0.0
-                if r2 > 0.0:
-                    radial = horner(t_coefficients, math.sqrt(r2)) * (dx * vx + dy * vy + dz * vz) / r2
-                scalar = (dadn[i] + dadn[j]) * g + radial
-                px = -cw * (g * vx + scalar * dx)
-                py = -cw * (g * vy + scalar * dy)
-                pz = -cw * (g * vz + scalar * dz)
-                fx += px
-                fy += py
-                fz += pz
-                buffer[j, 0] -= px
-                buffer[j, 1] -= py
-                buffer[j, 2] -= pz
-                w[0, 0] += dx * px
-                w[0, 1] += dx * py
-                w[0, 2] += dx * pz
-                w[1, 0] += dy * px
-                w[1, 1] += dy * py
-                w[1, 2] += dy * pz
-                w[2, 0] += dz * px
-                w[2, 1] += dz * py
-                w[2, 2] += dz * pz
-            buffer[i, 0] += fx
-            buffer[i, 1] += fy
-            buffer[i, 2] += fz
-        virials[c] = w
+        _sg_force_chunk(c, chunk_first, pair_first, pair_last, pair_j, pair_v, t_coefficients, cw, dadg, dadn, forces, virials)
 
 
 # -- the computation -----------------------------------------------------------------
@@ -235,7 +247,7 @@ class SquareGradientComputation(CellPairPass):
             nsum, chunk_first, pair_first, pair_last = self._pair_pass((xs, ys, zs), cell_start, box, n_cells)
             n = cw * (nsum + self._self_value)
             grads = np.empty((self._n_chunks, len(n), 3))
-            _gradient_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, grads)
+            run_chunks(_gradient_pass, _gradient_chunk, self._n_chunks, chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, grads)
             grad = cw * grads.sum(axis=0)  # fixed order over chunks
             square = np.einsum("ka,ka->k", grad, grad)
             energy = 0.5 * self.kappa_sg * float(np.sum(square / n))
@@ -243,7 +255,8 @@ class SquareGradientComputation(CellPairPass):
             dadn = -0.5 * self.kappa_sg * square / n**2
             forces = np.empty((self._n_chunks, len(n), 3))
             virials = np.empty((self._n_chunks, 3, 3))
-            _sg_force_pass(chunk_first, pair_first, pair_last, self._pair_j, self._pair_v, self._t, float(cw), dadg, dadn, forces, virials)
+            run_chunks(_sg_force_pass, _sg_force_chunk, self._n_chunks, chunk_first, pair_first, pair_last, self._pair_j, self._pair_v,
+                       self._t, float(cw), dadg, dadn, forces, virials)
             self.last_virial = virials.sum(axis=0)  # fixed order over chunks
             forces = unsort_forces(forces, order)
         return energy, forces
