@@ -80,6 +80,9 @@ def test_npt_backends_quick(tmp_path):
     assert [name for name, _, _ in rows] == ["numba", "numba-mixed"]
     for _, density, error in rows:  # an NPT run near the EoS density (the quick run is short: within 10 %)
         assert abs(float(density) - 1.0) < 0.1 and float(error) > 0
+    # and the two backends' densities agree within three combined standard errors
+    (_, n0, e0), (_, n1, e1) = rows
+    assert abs(float(n1) - float(n0)) <= 3 * (float(e0) ** 2 + float(e1) ** 2) ** 0.5
 
 
 def test_roofline_quick(tmp_path):
