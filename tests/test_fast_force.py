@@ -1,6 +1,8 @@
 """The numba backend (forces/numba_eos.py) against the CustomGBForce, the numpy twin and finite differences."""
 
+import os
 import pickle
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -161,6 +163,24 @@ def test_one_and_two_threads_give_identical_results():
     two = computation(model, threads=2).energy_and_forces(positions, [box] * 3, 1.01)
     assert one[0] == two[0]
     assert np.array_equal(one[1], two[1])
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has a single thread here")
+@pytest.mark.skipif(not (sys.platform == "linux" and platform.machine() == "x86_64"), reason="the tbb wheel is a dependency on Linux x86_64 only")
+def test_two_threads_run_on_the_tbb_wheel():
+    """pip puts the tbb wheel's libtbb where the dynamic loader does not look, and without it numba
+    falls back to its workqueue, whose two-thread calls were slower than one thread in the median
+    (docs/benchmarks/threading_layer/). cell_pass loads the library, so a fresh process runs on TBB."""
+    environment = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "LD_LIBRARY_PATH")}
+    code = (
+        "import numba, numpy as np\n"
+        "from openmm_kernelbd.forces import cell_pass\n"
+        "numba.set_num_threads(2)\n"
+        "cell_pass.unsort_forces(np.ones((2, 10, 3)), np.arange(10))\n"
+        "print(numba.threading_layer())\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True, check=True)
+    assert result.stdout.split()[-1] == "tbb"
 
 
 def test_the_computation_survives_pickling_and_xml_serialization():

@@ -1,6 +1,7 @@
 """The CPU-performance benchmarks' --quick modes run and write their tables (docs/benchmarks/roofline.md)."""
 
 import csv
+import platform
 import re
 import subprocess
 import sys
@@ -125,3 +126,16 @@ def test_compare_before_finds_the_committed_code_equal_to_rounding(tmp_path):
     row = out.read_text().splitlines()[-1].split("|")
     assert row[1].strip() == "600 / 32"
     assert all(float(cell) < 1e-12 for cell in row[2:5])
+
+
+@pytest.mark.skipif(not (sys.platform == "linux" and platform.machine() == "x86_64"), reason="the tbb wheel is a dependency on Linux x86_64 only")
+def test_threading_layer_quick(tmp_path):
+    run("threading_layer.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "threading_layer.csv")))
+    assert {row["layer"] for row in rows} == {"workqueue", "tbb"}
+    assert all(row["layer_in_use"] == row["layer"] for row in rows)  # each worker ran on the layer it asked for
+    assert {(row["what"], row["backend"], row["threads"]) for row in rows} == {
+        (what, backend, threads) for what in ("force call", "step") for backend in ("numba", "numba-mixed") for threads in ("1", "2")
+    }
+    assert all(0 < float(row["wall_min_ms"]) <= float(row["wall_median_ms"]) for row in rows)
+    assert "efficiency, medians" in (tmp_path / "threading_layer.md").read_text()

@@ -15,11 +15,14 @@ Units: nm. The box must be orthorhombic with every edge above 2 rc.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
+import sys
 import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
+from importlib import metadata
 
 import numba
 import numpy as np
@@ -34,11 +37,38 @@ from . import live
 # forked after it ran (multiprocessing's default start method on Linux; the
 # package's own pools spawn, workflows.scan.process_pool). Unless the user
 # chose a layer, ask for a fork-safe one: TBB
-# (a dependency on Linux x86_64; thread-safe too, and measured as fast as
-# OpenMP here) or, where TBB is missing, numba's workqueue (fork-safe, but it
-# gave no speed-up from a second thread on the 2-core test machine).
+# (a dependency on Linux x86_64, loaded below; thread-safe too, and measured
+# as fast as OpenMP here) or, where TBB is missing, numba's workqueue (fork-safe,
+# but its two-thread calls were slower than one thread in the median on the
+# 2-core test machine: docs/benchmarks/threading_layer/).
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "forksafe"
+
+
+def _load_wheel_tbb() -> None:
+    """Load the ``tbb`` wheel's ``libtbb.so.12`` so that numba's TBB layer finds it.
+
+    pip puts the library in ``<prefix>/lib``, where the dynamic loader does not
+    look, so in a virtual environment numba's TBB layer fails to load without a
+    word and the run falls back to the workqueue (numba issues #6108 and #7148).
+    Loaded once by path with RTLD_GLOBAL, it satisfies numba's later load by name.
+    Nothing happens where the wheel is absent (not Linux x86_64) or fails to load.
+    """
+    try:
+        files = metadata.files("tbb") or ()
+    except metadata.PackageNotFoundError:
+        return
+    for file in files:
+        if file.name == "libtbb.so.12" and os.path.exists(file.locate()):
+            try:
+                ctypes.CDLL(str(file.locate()), mode=ctypes.RTLD_GLOBAL)
+            except OSError:
+                pass  # numba then picks another layer, as it would have
+            return
+
+
+if sys.platform == "linux":
+    _load_wheel_tbb()
 
 #: Cells per kernel range along each axis: cells of edge >= rc/2 and a
 #: stencil of 5^3 cells test 15.6 rc^3 of volume per particle, against 27 rc^3
@@ -332,17 +362,42 @@ def _sum_chunks(buffers):
     return total
 
 
-@jit()
-def unsort_forces(forces, order):
-    """Sum the chunks' force buffers (fixed order, serial like ``_sum_chunks``), in particle order."""
-    out = np.empty((forces.shape[1], 3))
-    for k in range(forces.shape[1]):
+@jit(inline="always")
+def _unsort_range(forces, order, out, first, last):
+    for k in range(first, last):
         for d in range(3):
             s = 0.0
             for c in range(forces.shape[0]):
                 s += forces[c, k, d]
             out[order[k], d] = s
+
+
+@jit()
+def _unsort_serial(forces, order):
+    out = np.empty((forces.shape[1], 3))
+    _unsort_range(forces, order, out, 0, forces.shape[1])
     return out
+
+
+@jit(parallel=True)
+def _unsort_parallel(forces, order, threads):
+    n = forces.shape[1]
+    out = np.empty((n, 3))
+    for t in numba.prange(threads):
+        _unsort_range(forces, order, out, t * n // threads, (t + 1) * n // threads)
+    return out
+
+
+def unsort_forces(forces, order):
+    """Sum the chunks' force buffers (chunks, N, 3) in a fixed order, in particle order.
+
+    Each particle's sum is the same whichever thread makes it: on several threads
+    the particles are split between them.
+    """
+    threads = numba.get_num_threads()
+    if threads == 1:
+        return _unsort_serial(forces, order)
+    return _unsort_parallel(forces, order, threads)
 
 
 # -- geometry set-up in numpy ------------------------------------------------------
