@@ -1,4 +1,4 @@
-"""Leimkuhler-Matthews' cost per step over Euler on the numba backend, and what bounds it.
+"""Leimkuhler-Matthews' cost per step over Euler on the numba backend (or ``--backend numba-mixed``), and what bounds it.
 
 For each N (Table 1 HDPE melt, Nm = 32, kt_rm = 1, Nc = 128, NVT, dt = 0.1
 dt_crit, OpenMM CPU platform with ``Threads`` 1 and one numba thread) the script
@@ -24,6 +24,7 @@ round trip.
 Run with ``NUMBA_NUM_THREADS=1``::
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --out docs/benchmarks/lm_tax
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --backend numba-mixed --out docs/benchmarks/lm_tax/numba_mixed
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out lm-tax-quick
 
 Writes ``lm_tax.md`` and ``lm_tax.csv`` to ``--out``.
@@ -53,7 +54,7 @@ from openmm_kernelbd.scripting import command_line, script_parser
 HERE = Path(__file__).resolve().parent
 
 
-def model_simulation(n_particles: int, nc: int, integrator: str):
+def model_simulation(n_particles: int, nc: int, integrator: str, backend: str = "numba"):
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=nc)
     probe = BrownianDynamics(timestep=1 * unit.picosecond, friction=scene.friction)
@@ -61,7 +62,7 @@ def model_simulation(n_particles: int, nc: int, integrator: str):
     dynamics = BrownianDynamics(timestep=dt, friction=scene.friction, integrator=integrator)
     simulation = model.create_simulation(
         n_particles, dynamics, platform="CPU", platform_properties={"Threads": "1"},
-        positions="random", seed=1, backend="numba",
+        positions="random", seed=1, backend=backend,
     )  # fmt: skip
     return simulation
 
@@ -90,9 +91,9 @@ class _Gaussians:
             self.rng.standard_normal(out=self.out)
 
 
-def run_size(n_particles, nc, repeats, seconds, out=print):
-    euler = model_simulation(n_particles, nc, "euler")
-    lm = model_simulation(n_particles, nc, "leimkuhler-matthews")
+def run_size(n_particles, nc, repeats, seconds, out=print, backend="numba"):
+    euler = model_simulation(n_particles, nc, "euler", backend)
+    lm = model_simulation(n_particles, nc, "leimkuhler-matthews", backend)
     box = euler.topology.getPeriodicBoxVectors()[0][0].value_in_unit(unit.nanometer)
     integrator = euler.integrator
     settings = (integrator.getTemperature(), integrator.getFriction(), integrator.getStepSize())
@@ -136,10 +137,10 @@ def run_size(n_particles, nc, repeats, seconds, out=print):
     return rows
 
 
-def markdown(rows, command, machine) -> str:
+def markdown(rows, command, machine, backend="numba") -> str:
     get = {(r["N"], r["variant"]): r for r in rows}
     lines = [
-        "# Leimkuhler-Matthews over Euler on the numba backend",
+        f"# Leimkuhler-Matthews over Euler on the {backend} backend",
         "",
         f"Made by `{command}` on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.",
         "",
@@ -177,14 +178,15 @@ def main(argv=None) -> int:
     parser.add_argument("--nc", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--seconds", type=float, default=0.3, help="CPU seconds of one variant's turn in a round")
+    parser.add_argument("--backend", default="numba", help="the force backend of both Simulations (numba or numba-mixed)")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.seconds = [600], 32, 3, 0.02
     rows = []
     for n in args.sizes:
-        rows += run_size(n, args.nc, args.repeats, args.seconds)
+        rows += run_size(n, args.nc, args.repeats, args.seconds, backend=args.backend)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "lm_tax.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine()))
+    (args.out / "lm_tax.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine(), args.backend))
     with open(args.out / "lm_tax.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -26,7 +26,7 @@ def cpu_name(cpuinfo: str) -> str | None:
 
 
 def describe_machine() -> str:
-    """One line: CPU model, core count, Python, OpenMM, numba and numpy versions."""
+    """One line: CPU model, core count, Python, OpenMM, numba and numpy versions, and numba's threading layer once a parallel pass ran."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as handle:
@@ -39,4 +39,10 @@ def describe_machine() -> str:
             versions.append(f"{name} {__import__(name).__version__}")
         except ImportError:
             versions.append(f"{name} absent")
+    try:  # the layer numba's parallel passes ran on; a ValueError until one ran in this process
+        import numba
+
+        versions.append(f"numba threading layer {numba.threading_layer()}")
+    except (ImportError, ValueError):
+        pass
     return f"{os.cpu_count()} x {cpu}; " + ", ".join(versions)

@@ -1,6 +1,7 @@
 """The CPU-performance benchmarks' --quick modes run and write their tables (docs/benchmarks/roofline.md)."""
 
 import csv
+import os
 import platform
 import re
 import subprocess
@@ -139,3 +140,13 @@ def test_threading_layer_quick(tmp_path):
     }
     assert all(0 < float(row["wall_min_ms"]) <= float(row["wall_median_ms"]) for row in rows)
     assert "efficiency, medians" in (tmp_path / "threading_layer.md").read_text()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning a process to a CPU needs os.sched_setaffinity")
+def test_vcpu_speed_quick(tmp_path):
+    run("vcpu_speed.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "vcpu_speed.csv")))
+    cpus = sorted(os.sched_getaffinity(0))
+    assert [int(row["cpu"]) for row in rows] == cpus * 3  # every CPU in every round, in turn
+    assert all(float(row["wall_ms"]) > 0 for row in rows)
+    assert "| CPU | median ms |" in (tmp_path / "vcpu_speed.md").read_text()
