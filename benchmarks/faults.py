@@ -456,6 +456,35 @@ def quick_stdout(work):
     return Outcome(ok, f"exit {done.returncode}; {len(noise)} dcdplugin lines on stdout; {len(sources)} source lines in the warnings")
 
 
+# -- threads --------------------------------------------------------------------
+
+
+@case("threads", "two threads where TBB cannot be loaded (the tbb wheel hidden)", fast=False)
+def no_tbb(work):
+    # A fresh process: numba fixes its layer when the first parallel function runs.
+    code = (
+        "import warnings\n"
+        "from importlib import metadata\n"
+        "found = metadata.files\n"
+        "metadata.files = lambda name: [] if name == 'tbb' else found(name)\n"
+        "import numba, numpy as np, openmm.unit as unit\n"
+        "from openmm_kernelbd import KernelBDModel\n"
+        "from openmm_kernelbd.scenes import hdpe_melt\n"
+        "model = KernelBDModel(hdpe_melt(32, 1.0).fluid, n_neighbors=32)\n"
+        "simulation = model.create_simulation(600, __import__('openmm_kernelbd').BrownianDynamics("
+        "timestep=10 * unit.picosecond, friction=hdpe_melt(32, 1.0).friction), platform_properties={'Threads': '2'})\n"
+        "simulation.step(20)\n"
+        "print('layer', numba.threading_layer())\n"
+    )
+    environment = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "LD_LIBRARY_PATH")}
+    done = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True)
+    layer = done.stdout.split()[-1] if done.stdout.split() else "?"
+    warned = [line for line in done.stderr.splitlines() if "RuntimeWarning" in line]
+    ok = done.returncode == 0 and (layer != "workqueue" or (len(warned) == 1 and "workqueue threading layer" in warned[0]))
+    text = f"runs on numba's {layer}; " + (warned[0].split("RuntimeWarning: ")[-1][:240] if warned else "no warning")
+    return Outcome(ok, text)
+
+
 # -- the table ------------------------------------------------------------------
 
 

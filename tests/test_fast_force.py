@@ -1,5 +1,6 @@
 """The numba backend (forces/numba_eos.py) against the CustomGBForce, the numpy twin and finite differences."""
 
+import json
 import os
 import pickle
 import platform
@@ -165,22 +166,51 @@ def test_one_and_two_threads_give_identical_results():
     assert np.array_equal(one[1], two[1])
 
 
+def two_thread_call_in_a_fresh_process(hide_tbb: bool):
+    """(the layer numba ran on, the warnings' messages) for two two-thread force calls in a fresh process,
+    with the tbb wheel hidden from the package if asked."""
+    environment = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "LD_LIBRARY_PATH")}
+    code = (
+        "import json, warnings\n"
+        "from importlib import metadata\n"
+        f"if {hide_tbb}:\n"
+        "    found = metadata.files\n"
+        "    metadata.files = lambda name: [] if name == 'tbb' else found(name)\n"
+        "import numba, numpy as np, openmm.unit as unit\n"
+        "from openmm_kernelbd import KernelBDModel\n"
+        "from openmm_kernelbd.forces.numba_eos import KernelDensityComputation\n"
+        "from openmm_kernelbd.scenes import hdpe_melt\n"
+        "model = KernelBDModel(hdpe_melt(32, 1.0).fluid, n_neighbors=32)\n"
+        "edge = model.box_length_for(600).value_in_unit(unit.nanometer)\n"
+        "positions = np.random.default_rng(1).uniform(0.0, edge, (600, 3))\n"
+        "computation = KernelDensityComputation(model.fluid, model.kernel, model.rc, threads=2)\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    warnings.simplefilter('always')\n"
+        "    for _ in range(2):\n"
+        "        computation.energy_and_forces(positions, [edge] * 3, model.cw)\n"
+        "print(json.dumps([numba.threading_layer(), [str(w.message) for w in caught]]))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True, check=True)
+    layer, messages = json.loads(result.stdout.strip().splitlines()[-1])
+    return layer, messages
+
+
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has a single thread here")
 @pytest.mark.skipif(not (sys.platform == "linux" and platform.machine() == "x86_64"), reason="the tbb wheel is a dependency on Linux x86_64 only")
 def test_two_threads_run_on_the_tbb_wheel():
     """pip puts the tbb wheel's libtbb where the dynamic loader does not look, and without it numba
     falls back to its workqueue, whose two-thread calls were slower than one thread in the median
     (docs/benchmarks/threading_layer/). cell_pass loads the library, so a fresh process runs on TBB."""
-    environment = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "LD_LIBRARY_PATH")}
-    code = (
-        "import numba, numpy as np\n"
-        "from openmm_kernelbd.forces import cell_pass\n"
-        "numba.set_num_threads(2)\n"
-        "cell_pass.unsort_forces(np.ones((2, 10, 3)), np.arange(10))\n"
-        "print(numba.threading_layer())\n"
-    )
-    result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True, check=True)
-    assert result.stdout.split()[-1] == "tbb"
+    assert two_thread_call_in_a_fresh_process(hide_tbb=False) == ("tbb", [])
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has a single thread here")
+def test_a_fallback_to_the_workqueue_is_announced_once():
+    layer, messages = two_thread_call_in_a_fresh_process(hide_tbb=True)
+    if layer != "workqueue":
+        pytest.skip(f"numba found a TBB of its own here ({layer})")
+    assert len(messages) == 1  # once, not on every call
+    assert "workqueue threading layer" in messages[0] and "pip install 'tbb>=2021.6'" in messages[0]
 
 
 def test_the_computation_survives_pickling_and_xml_serialization():

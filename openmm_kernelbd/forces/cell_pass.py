@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import uuid
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
@@ -69,6 +70,35 @@ def _load_wheel_tbb() -> None:
 
 if sys.platform == "linux":
     _load_wheel_tbb()
+
+_layer_checked = False
+
+
+def _warn_on_the_workqueue() -> None:
+    """Warn once if several threads run on numba's workqueue that the user did not choose.
+
+    On this package's test machine its two-thread calls were slower than one thread's
+    in the median at N = 2000 (docs/benchmarks/threading_layer/), so a fallback to it
+    must not pass in silence. Called after a pass on several threads: before any parallel
+    function ran, numba has no layer to name.
+    """
+    global _layer_checked
+    if _layer_checked:
+        return
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel function has run yet
+        return
+    _layer_checked = True
+    if layer == "workqueue" and os.environ.get("NUMBA_THREADING_LAYER") != "workqueue":
+        warnings.warn(
+            "numba runs its parallel passes on the workqueue threading layer because TBB could not be loaded; "
+            "on this package's test machine that layer made two threads slower than one at N = 2000 and 58 % "
+            "efficient at N = 16 000 (docs/benchmarks/threading_layer/). Install TBB (pip install 'tbb>=2021.6') "
+            "or run on one thread (threads=1, or the CPU platform's 'Threads': '1').",
+            RuntimeWarning,
+        )
+
 
 #: Cells per kernel range along each axis: cells of edge >= rc/2 and a
 #: stencil of 5^3 cells test 15.6 rc^3 of volume per particle, against 27 rc^3
@@ -625,6 +655,8 @@ class CellPairPass:
             numba.set_num_threads(self.threads)
         try:
             yield
+            if numba.get_num_threads() > 1:
+                _warn_on_the_workqueue()
         finally:
             numba.set_num_threads(previous)
 
