@@ -19,6 +19,7 @@ OpenMM's particles sorted in space (a persistent permutation) could buy.
     python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
     python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
     python benchmarks/bench_pair_pass.py --mixed --threads 1 2 --out docs/benchmarks/mixed_pass/threads   # numba-mixed
+    python benchmarks/bench_pair_pass.py --threads 1 2 --phase-clock wall --out docs/benchmarks/threading_layer/phases
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
 Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
@@ -72,10 +73,10 @@ def load_before(commit: str):
     return names["numba_eos"].KernelDensityComputation
 
 
-def phase_profile(computation, positions, box, cw, repeats: int) -> dict:
-    """CPU seconds of each phase of one call (median over ``repeats``)."""
+def phase_profile(computation, positions, box, cw, repeats: int, clock=time.process_time) -> dict:
+    """Seconds of each phase of one call on ``clock`` (CPU time by default; median over ``repeats``)."""
     try:
-        return computation.profile(positions, box, cw, repeats=repeats, clock=time.process_time)
+        return computation.profile(positions, box, cw, repeats=repeats, clock=clock)
     except TypeError:  # a computation from before the clock argument (load_before set its clock)
         return computation.profile(positions, box, cw, repeats=repeats)
 
@@ -101,7 +102,7 @@ def cell_order(computation, positions, box):
     return sort_into_cells(np.ascontiguousarray(positions), box, computation._cells(box))[3]
 
 
-def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=False):
+def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=False, phase_clock=time.process_time):
     rows = []
     classes = {"this tree": MixedPrecisionComputation if mixed else KernelDensityComputation}
     if before:
@@ -130,7 +131,7 @@ def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=Fa
                 samples[key][1].append(time.perf_counter() - wall)
         for key, computation in variants.items():
             name, count, order = key
-            phases = phase_profile(computation, inputs[order], box, model.cw, max(5, repeats // 2))
+            phases = phase_profile(computation, inputs[order], box, model.cw, max(5, repeats // 2), phase_clock)
             cpu, wall = samples[key]
             row = {
                 "n": n_particles, "nc": nc, "variant": name, "input": order, "threads": count, "pairs": pairs,
@@ -146,7 +147,7 @@ def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=Fa
     return rows
 
 
-def markdown(rows, command, machine) -> str:
+def markdown(rows, command, machine, phase_clock="cpu") -> str:
     phases = [key for key in rows[0] if key.endswith("_ms") and not key.startswith(("cpu_", "wall_"))]
     lines = [
         "# The numba EoS force call: before and after, interleaved in one process",
@@ -158,7 +159,10 @@ def markdown(rows, command, machine) -> str:
         "",
         "Scene: Table 1 HDPE melt (Nm = 32, kt_rm = 1), uniform random positions at the reference density;"
         " one `energy_and_forces` call (cell list rebuilt, both passes, numpy EoS, forces back in particle order)."
-        " CPU time per call (`time.process_time`), the variants called alternately; pairs counted by a k-d tree.",
+        " CPU time per call (`time.process_time`), the variants called alternately; pairs counted by a k-d tree."
+        + (" The phase columns are wall-clock medians (`profile` with `time.perf_counter`), so on several threads"
+           " the serial phases' share of the call shows." if phase_clock == "wall" else
+           " The phase columns are CPU-time medians (`profile`; on several threads both threads' time counts)."),
         "",
         "| N / Nc | variant | input | threads | pairs | CPU ms, median | CPU ms, min | wall ms, median | wall ms, min | ns/pair, median | ns/pair, min | "
         + " | ".join(p[:-3] + " ms" for p in phases) + " | load before / after |",
@@ -183,13 +187,16 @@ def main(argv=None) -> int:
     parser.add_argument("--locality", action="store_true", help="also time this tree on the positions put in cell order")
     parser.add_argument("--repeats", type=int, default=40)
     parser.add_argument("--mixed", action="store_true", help="time the numba-mixed backend's computation as 'this tree'")
+    parser.add_argument("--phase-clock", choices=["cpu", "wall"], default="cpu",
+                        help="the clock of the phase columns: CPU time (both threads counted) or wall clock (the serial phases' share)")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True
     command = "python benchmarks/bench_pair_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality, mixed=args.mixed)
+    clock = time.perf_counter if args.phase_clock == "wall" else time.process_time
+    rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality, mixed=args.mixed, phase_clock=clock)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine()))
+    (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine(), args.phase_clock))
     with open(args.out / "pair_pass.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -481,7 +481,7 @@ def no_tbb(work):
     layer = done.stdout.split()[-1] if done.stdout.split() else "?"
     warned = [line for line in done.stderr.splitlines() if "RuntimeWarning" in line]
     ok = done.returncode == 0 and (layer != "workqueue" or (len(warned) == 1 and "workqueue threading layer" in warned[0]))
-    text = f"runs on numba's {layer}; " + (warned[0].split("RuntimeWarning: ")[-1][:240] if warned else "no warning")
+    text = f"runs on numba's {layer}; " + (warned[0].split("RuntimeWarning: ")[-1] if warned else "no warning")
     return Outcome(ok, text)
 
 

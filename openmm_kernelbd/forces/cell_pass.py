@@ -253,7 +253,6 @@ def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_
     than 2 reach + 1 cells (``by_rounding``) a cell can be reached through
     two images, so there the image is chosen per pair (minimum image).
     """
-    nx, ny = n_cells[0], n_cells[1]
     lx, ly, lz = box[0], box[1], box[2]
     ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / lz
     round_x, round_y, round_z = by_rounding[0], by_rounding[1], by_rounding[2]
@@ -276,9 +275,6 @@ def _density_chunk(c, xs, ys, zs, box, n_cells, cell_start, run_start, runs, by_
     r2 = np.empty(n)
     accepted = np.empty(n, dtype=np.uint32)
     for a in range(chunk_cells[c], chunk_cells[c + 1]):
-        ax = a % nx
-        ay = (a // nx) % ny
-        az = a // (nx * ny)
         own_start = cell_start[a]
         own_count = cell_start[a + 1] - own_start
         # Gather the partners: own cell, then each run of neighbour cells at its image.
