@@ -138,8 +138,9 @@ def test_threading_layer_quick(tmp_path):
     assert {(row["what"], row["backend"], row["threads"]) for row in rows} == {
         (what, backend, threads) for what in ("force call", "step") for backend in ("numba", "numba-mixed") for threads in ("1", "2")
     }
-    assert all(0 < float(row["wall_min_ms"]) <= float(row["wall_median_ms"]) for row in rows)
-    assert "efficiency, medians" in (tmp_path / "threading_layer.md").read_text()
+    assert all(0 < float(row["wall_min_ms"]) <= float(row["wall_median_ms"]) and float(row["first_call_median_ms"]) > 0 for row in rows)
+    assert all(int(row["steps_per_call"]) >= 1 for row in rows if row["what"] == "step")
+    assert "efficiency, first calls" in (tmp_path / "threading_layer.md").read_text()
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning a process to a CPU needs os.sched_setaffinity")
