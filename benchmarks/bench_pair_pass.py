@@ -11,8 +11,11 @@ the time the process was descheduled does not count; the minimum is the least
 disturbed call) and the wall-clock median, with each phase of the call
 (``profile``) and the ns per pair inside the kernel range (the pairs counted
 by a k-d tree). On one thread unless ``--threads`` (several counts: each is
-timed, interleaved, which gives the 2-thread efficiency; for two threads the
-CPU time counts both, so compare wall times there). ``--locality`` adds this
+timed, interleaved; for two threads the CPU time counts both, so compare wall
+times there. The counts alternate call by call, so every 2-thread call is the
+first after a change of thread count, which is slower than the calls of a run
+that keeps one count: ``threading_layer.py`` times the steady calls and gives
+the efficiency). ``--locality`` adds this
 tree called on the same positions put in its cell order: what keeping
 OpenMM's particles sorted in space (a persistent permutation) could buy.
 
