@@ -93,7 +93,7 @@ def _warn_on_the_workqueue() -> None:
     if layer == "workqueue" and os.environ.get("NUMBA_THREADING_LAYER") != "workqueue":
         warnings.warn(
             "numba runs its parallel passes on the workqueue threading layer because TBB could not be loaded; "
-            "on this package's test machine that layer made two threads slower than one at N = 2000 and 58 % "
+            "on this package's test machine that layer made two threads slower than one at N = 2000 and 66 % "
             "efficient at N = 16 000 (docs/benchmarks/threading_layer/). Install TBB (pip install 'tbb>=2021.6') "
             "or run on one thread (threads=1, or the CPU platform's 'Threads': '1').",
             RuntimeWarning,
