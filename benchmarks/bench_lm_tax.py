@@ -32,7 +32,6 @@ Writes ``lm_tax.md`` and ``lm_tax.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import os
 import statistics
@@ -49,7 +48,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
 from openmm_kernelbd.integrators import euler_maruyama_integrator, leimkuhler_matthews_integrator
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_results
 
 HERE = Path(__file__).resolve().parent
 
@@ -185,12 +184,7 @@ def main(argv=None) -> int:
     rows = []
     for n in args.sizes:
         rows += run_size(n, args.nc, args.repeats, args.seconds, backend=args.backend)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "lm_tax.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine(), args.backend))
-    with open(args.out / "lm_tax.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_results(args.out, "lm_tax", markdown(rows, command_line(__file__, argv).strip(), describe_machine(), args.backend), rows)
     return 0
 
 

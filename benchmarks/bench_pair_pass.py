@@ -30,7 +30,6 @@ Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import importlib.util
 import os
@@ -45,7 +44,7 @@ import numpy as np
 import openmm.unit as u
 
 import openmm_kernelbd.forces
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_results
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.forces.numba_mixed import MixedPrecisionComputation
@@ -195,15 +194,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True
-    command = "python benchmarks/bench_pair_pass.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv).strip()
     clock = time.perf_counter if args.phase_clock == "wall" else time.process_time
     rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality, mixed=args.mixed, phase_clock=clock)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "pair_pass.md").write_text(markdown(rows, command, describe_machine(), args.phase_clock))
-    with open(args.out / "pair_pass.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_results(args.out, "pair_pass", markdown(rows, command, describe_machine(), args.phase_clock), rows)
     return 0
 
 

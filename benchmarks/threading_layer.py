@@ -31,7 +31,6 @@ Writes ``threading_layer.md`` and ``threading_layer.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import json
 import os
@@ -193,7 +192,7 @@ def markdown(table, command, machine) -> str:
 
 
 def main(argv=None) -> int:
-    from openmm_kernelbd.scripting import script_parser
+    from openmm_kernelbd.scripting import command_line, script_parser, write_results
 
     parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "threading_layer", quick="N = 600, Nc = 32, 2 blocks, 1 round")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
@@ -209,15 +208,10 @@ def main(argv=None) -> int:
         args.sizes, args.nc, args.blocks, args.rounds = [600], 32, 2, 1
     from openmm_kernelbd.provenance import describe_machine
 
-    command = "python benchmarks/threading_layer.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv).strip()
     rows = run_rounds(args.sizes, args.nc, args.blocks, args.rounds)
     table = efficiencies(rows)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "threading_layer.md").write_text(markdown(table, command, describe_machine()))
-    with open(args.out / "threading_layer.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_results(args.out, "threading_layer", markdown(table, command, describe_machine()), rows)
     return 0
 
 

@@ -18,7 +18,6 @@ Writes ``vcpu_speed.md`` and ``vcpu_speed.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import os
 import statistics
@@ -91,7 +90,7 @@ def markdown(rows, command, machine, n_particles, nc, backend) -> str:
 
 def main(argv=None) -> int:
     from openmm_kernelbd.provenance import describe_machine
-    from openmm_kernelbd.scripting import script_parser
+    from openmm_kernelbd.scripting import command_line, script_parser, write_results
 
     parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "threading_layer" / "vcpu_speed", quick="N = 600, Nc = 32, 3 rounds")
     parser.add_argument("--n", type=int, default=16000)
@@ -101,14 +100,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.n, args.nc, args.rounds = 600, 32, 3
-    command = "python benchmarks/vcpu_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = command_line(__file__, argv).strip()
     rows = measure(args.n, args.nc, args.rounds, args.backend)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "vcpu_speed.md").write_text(markdown(rows, command, describe_machine(), args.n, args.nc, args.backend))
-    with open(args.out / "vcpu_speed.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_results(args.out, "vcpu_speed", markdown(rows, command, describe_machine(), args.n, args.nc, args.backend), rows)
     return 0
 
 

@@ -10,11 +10,13 @@ with the command that made it and the machine it ran on beside the numbers, and 
 - ``arguments_text(argv)`` and ``command_line(__file__, argv)``: the command line that the
   results file quotes, for ``main(argv)`` called from a test or from the shell; the machine
   beside it is ``provenance.describe_machine()``.
+- ``write_results(out, name, markdown, rows)``: ``name.md`` and ``name.csv`` in the folder ``out``.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 from pathlib import Path
 
@@ -51,3 +53,13 @@ def command_line(script_file, argv=None) -> str:
     """``python <folder>/<script>.py <arguments>``, the folder being the script's own (examples, benchmarks)."""
     path = Path(script_file)
     return f"python {path.parent.name}/{path.name} {arguments_text(argv)}"
+
+
+def write_results(out: Path, name: str, markdown: str, rows: list[dict]) -> None:
+    """Write ``markdown`` to ``out/name.md`` and ``rows`` (dicts with the first row's keys) to ``out/name.csv``."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.md").write_text(markdown)
+    with open(out / f"{name}.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)

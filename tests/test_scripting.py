@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from openmm_kernelbd.scripting import QUICK_HELP, arguments_text, command_line, script_parser
+from openmm_kernelbd.scripting import QUICK_HELP, arguments_text, command_line, script_parser, write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -37,3 +37,10 @@ def test_every_script_parses_its_options_through_the_helper():
                if re.search(r"argparse\.ArgumentParser\(|add_argument\(\s*\"--quick\"", p.read_text())]
     assert not by_hand, "use openmm_kernelbd.scripting.script_parser in: " + ", ".join(by_hand)
     assert all("script_parser(" in p.read_text() for p in scripts if "add_argument(" in p.read_text())
+
+
+def test_write_results_writes_the_table_and_the_rows(tmp_path):
+    rows = [{"n": 1, "ms": 0.5}, {"n": 2, "ms": 0.25}]
+    write_results(tmp_path / "new", "thing", "# a table\n", rows)
+    assert (tmp_path / "new" / "thing.md").read_text() == "# a table\n"
+    assert (tmp_path / "new" / "thing.csv").read_text().splitlines() == ["n,ms", "1,0.5", "2,0.25"]
