@@ -40,7 +40,6 @@ Writes ``cluster_pass.md`` and ``cluster_pass.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import math
 import os
@@ -57,7 +56,7 @@ import numpy as np
 from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, sort_into_cells
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pair_pass import cached_pairs, scene  # noqa: E402
@@ -678,10 +677,7 @@ def main(argv=None) -> int:
     rows = run(args.sizes, args.nc, args.repeats)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "cluster_pass.md").write_text(markdown(rows, simd_instructions(), command, describe_machine()))
-    with open(args.out / "cluster_pass.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "cluster_pass.csv", rows)
     return 0
 
 

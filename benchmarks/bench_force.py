@@ -19,7 +19,6 @@ Writes ``bench_force.md`` (table, profile, command, machine) and
 
 from __future__ import annotations
 
-import csv
 import datetime
 import os
 import platform as platform_module
@@ -37,7 +36,7 @@ from openmm_kernelbd import BrownianDynamics, KernelBDModel
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_csv
 
 PHASES = ("cell_list", "density_pass", "eos", "force_pass", "reduce")
 
@@ -252,10 +251,7 @@ def main(argv=None) -> int:
     args.output.mkdir(parents=True, exist_ok=True)
     text = markdown(rows, profiles, machine(), command.strip(), threads, load_before, load_after, args.quick)
     (args.output / "bench_force.md").write_text(text)
-    with open(args.output / "bench_force.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.output / "bench_force.csv", rows)
     print(text)
     return 0
 

@@ -45,7 +45,6 @@ Writes ``lammps.md`` and ``lammps.csv`` to --output (docs/benchmarks by default)
 
 from __future__ import annotations
 
-import csv
 import datetime
 import math
 import os
@@ -60,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from openmm_kernelbd.export import lammps as lammps_input
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_csv
 
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".venv-lammps"
@@ -548,10 +547,7 @@ def main(argv=None) -> int:
     text = markdown(rows, checks, breakdowns, info, command.strip(), args.quick, time.perf_counter() - start)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / "lammps.md").write_text(text)
-    with open(args.output / "lammps.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.output / "lammps.csv", rows)
     print(text)
     return 0
 

@@ -36,7 +36,6 @@ Writes ``lammps_fair.md`` and ``lammps_fair.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import ctypes
 import datetime
 import math
@@ -53,7 +52,7 @@ import numpy as np
 from openmm_kernelbd import units
 from openmm_kernelbd.export import lammps as lammps_input
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_csv
 
 HERE = Path(__file__).resolve().parent
 KJ_PER_KCAL = 4.184
@@ -338,10 +337,7 @@ def main(argv=None) -> int:
     note = f"1-min load average before / after each phase in the tables. {args.load_note}".strip()
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "lammps_fair.md").write_text(markdown(rows, command_line(__file__, argv).strip(), describe_machine(), note, args.backend))
-    with open(args.out / "lammps_fair.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "lammps_fair.csv", rows)
     return 0
 
 

@@ -25,7 +25,6 @@ timing lock::
 
 from __future__ import annotations
 
-import csv
 import datetime
 import os
 import re
@@ -42,7 +41,7 @@ from openmm_kernelbd.export import lammps
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
-from openmm_kernelbd.scripting import command_line, script_parser
+from openmm_kernelbd.scripting import command_line, script_parser, write_csv
 
 LOOP = re.compile(r"^Loop time of (\S+) on (\d+) procs for (\d+) steps", re.M)
 MEMORY = re.compile(r"^Per MPI rank memory allocation \(min/avg/max\) = (\S+) \| (\S+) \| (\S+) Mbytes", re.M)
@@ -128,10 +127,7 @@ def main(argv=None) -> int:
             print(rows[-1], flush=True)
         for name in (lammps.DATA, lammps.TABLE):
             (folder / name).unlink()
-    with open(args.out / "scaling.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "scaling.csv", rows)
     ms = {(r["N"], r["code"], r["workers"]): r for r in rows}
     lines = [
         "# Strong scaling on this machine: LAMMPS ranks beside numba threads",

@@ -25,7 +25,6 @@ Writes ``mixed_pass.md`` and ``mixed_pass.csv`` to ``--out``.
 
 from __future__ import annotations
 
-import csv
 import datetime
 import os
 import re
@@ -42,7 +41,7 @@ from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, sort_into_cells
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.forces.numba_mixed import MixedPrecisionComputation
 from openmm_kernelbd.provenance import describe_machine
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pair_pass import cached_pairs, scene  # noqa: E402
@@ -186,10 +185,7 @@ def main(argv=None) -> int:
     rows = run(args.sizes, args.nc, args.repeats, variants)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "mixed_pass.md").write_text(markdown(rows, packed_float_instructions(), command, describe_machine()))
-    with open(args.out / "mixed_pass.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "mixed_pass.csv", rows)
     return 0
 
 

@@ -20,7 +20,6 @@ of a step.
 
 from __future__ import annotations
 
-import csv
 import os
 import sys
 import time
@@ -28,7 +27,7 @@ import time
 import numpy as np
 import openmm.unit as unit
 
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter, critical_timestep
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
@@ -138,10 +137,7 @@ def main(argv=None):
             rows.append({"route": route, "interval": i, "cpu_ms_per_step": median[key] * 1e3,
                          "overhead_per_step": overhead, "overhead_q25": low, "overhead_q75": high,
                          "call_per_step_predicted": median[f"{route} call"] / i / step, "wall_ms_per_step": wall[key] * 1e3})
-    with open(args.out / "stress_cost.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "stress_cost.csv", rows)
     load_after = os.getloadavg()
     fast_1 = next(r for r in rows if r["route"] == "fast" and r["interval"] == 1)
     idle, idle_low, idle_high = paired("idle interval 1")

@@ -23,7 +23,6 @@ and a table ``roofline_peaks.md`` to --out (``docs/benchmarks``)::
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import statistics
@@ -31,7 +30,7 @@ import subprocess
 import sys
 import time
 
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 from pathlib import Path
 
 import numba
@@ -142,10 +141,7 @@ def main(argv=None) -> int:
         lines.append(f"| {v['kernel']} | {v['bytes']} | {s['best']:.2f} | {s['median']:.2f} | {v['best']:.2f} | {v['median']:.2f} | {v['unit']} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "roofline_peaks.md").write_text("\n".join(lines) + "\n")
-    with open(args.out / "roofline.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "roofline.csv", rows)
     print("\n".join(lines))
     return 0
 

@@ -64,7 +64,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import script_parser  # noqa: E402
+from openmm_kernelbd.scripting import script_parser, write_csv  # noqa: E402
 
 #: kJ/mol/nm^2 -> mN/m: 1e3 J / N_A per 1e-18 m^2, times 1e3 mN/N.
 MN_PER_M = 1e3 / 6.02214076e23 / 1e-18 * 1e3
@@ -249,10 +249,7 @@ def main(argv=None):
                     f"kernel_finite_width{label}_nm": w_k * fw, f"kernel_finite_gamma{label}_mN_m": g_k * fg * MN_PER_M}
         row["production_wall_s"] = result["wall_s"]
         rows.append(row)
-    with open(args.out / "blend.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "blend.csv", rows)
     with open(args.out / "profiles.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["z_nm"] + [f"phi_A_chi{r['chi']:g}" for r in rows] + [f"n_chi{r['chi']:g}_nm3" for r in rows])

@@ -18,7 +18,6 @@ used here as a test of the bound, not as a blend anyone would simulate.
 
 from __future__ import annotations
 
-import csv
 import sys
 import time
 
@@ -29,7 +28,7 @@ from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.workflows.critical_step import measure_critical_timestep
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 
 FULL = dict(chis=(0.0, 16.0, 32.0, 64.0), n_particles=500, n_steps=1000, iterations=5)
 QUICK = dict(chis=(0.0, 64.0), n_particles=300, n_steps=300, iterations=1)
@@ -59,10 +58,7 @@ def main(argv=None):
     for row in rows:
         row["measured_over_chi0"] = 0.5 * (row["stable_ps"] + row["unstable_ps"]) / zero
         row["measured_over_estimate"] = 0.5 * (row["stable_ps"] + row["unstable_ps"]) / row["estimate_ps"]
-    with open(args.out / "chi_stability.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "chi_stability.csv", rows)
     lines = [
         "# Critical Euler step with the chi term: estimate against measured onset",
         "",

@@ -81,7 +81,7 @@ from openmm_kernelbd.forces.square_gradient import KAPPA_UNIT, kernel_density_gr
 from openmm_kernelbd.stability.guard import StabilityGuard  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
 from openmm_kernelbd import units  # noqa: E402
-from openmm_kernelbd.scripting import command_line, script_parser  # noqa: E402
+from openmm_kernelbd.scripting import command_line, script_parser, write_csv  # noqa: E402
 
 #: kJ/mol/nm^2 -> mN/m: 1e3 J / N_A per 1e-18 m^2, times 1e3 mN/N.
 MN_PER_M = 1e3 / 6.02214076e23 / 1e-18 * 1e3
@@ -324,10 +324,7 @@ def main(argv=None):
     slope = films[0]["dgamma_dkappa"]
     for row in rows:
         row["first_order_gamma_mN_m"] = (films[0]["gamma"].value + row["kappa_kJmol_nm5"] * slope) * MN_PER_M
-    with open(args.out / "film.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "film.csv", rows)
     with open(args.out / "profiles.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["z_nm"] + [f"n_kappa{r['kappa_over_kappa_star']:g}_nm3" for r in rows])

@@ -14,7 +14,6 @@ stiffness (``stability`` module docstring).
 
 from __future__ import annotations
 
-import csv
 import sys
 import time
 
@@ -28,7 +27,7 @@ from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import script_parser, write_csv
 
 #: (k_w in kT/rc^2, affinity); k_w = None is no wall at all (a cubic bulk box of the same N).
 FULL = dict(walls=((None, 0.0), (100.0, 0.0), (1000.0, 0.0), (100.0, 10.0)), n_steps=1000, iterations=4, melt_rc=4.0)
@@ -92,10 +91,7 @@ def main(argv=None):
         rows.append({"stiffness_kT_per_rc2": "none" if stiffness is None else stiffness, "affinity": affinity, "estimate_ps": estimate,
                      "stable_ps": low, "unstable_ps": high, "measured_over_estimate": 0.5 * (low + high) / estimate,
                      "measured_over_bulk_estimate": 0.5 * (low + high) / bulk_estimate})
-    with open(args.out / "stability.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "stability.csv", rows)
     lines = [
         "# Critical Euler step with a wall: estimate against measured onset",
         "",

@@ -63,7 +63,7 @@ from openmm_kernelbd.provenance import describe_machine  # noqa: E402
 from openmm_kernelbd.running.runner import run  # noqa: E402
 from openmm_kernelbd.scenes import hdpe_melt  # noqa: E402
 from openmm_kernelbd.stability import critical_timestep  # noqa: E402
-from openmm_kernelbd.scripting import script_parser  # noqa: E402
+from openmm_kernelbd.scripting import script_parser, write_csv  # noqa: E402
 
 FULL = dict(nc=32, lateral_rc=4.0, melt_rc=6.0, runs=((0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (0.1, 0.0), (0.3, 0.0)),
             dt_fraction=0.25, equilibration_ps=2.0e4, production_ps=1.2e5, sample_ps=200.0, bin_nm=0.1)
@@ -206,10 +206,7 @@ def main(argv=None):
                      "theory_n_contact_nm3": theory["n_s"], "gamma_ads_nm2": result["gamma_ads"].value,
                      "gamma_ads_err": result["gamma_ads"].error, "theory_gamma_ads_nm2": theory["gamma_ads"],
                      "theory_surface_slope_kJmol_nm": theory["surface_slope_at_bulk"], "production_wall_s": result["wall_s"]})
-    with open(args.out / "wall.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out / "wall.csv", rows)
     with open(args.out / "profiles.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["t_nm"] + [f"n_kappa{r['kappa_over_kappa_star']:g}_aff{r['affinity']:g}_nm3" for r in rows])

@@ -10,7 +10,8 @@ with the command that made it and the machine it ran on beside the numbers, and 
 - ``arguments_text(argv)`` and ``command_line(__file__, argv)``: the command line that the
   results file quotes, for ``main(argv)`` called from a test or from the shell; the machine
   beside it is ``provenance.describe_machine()``.
-- ``write_results(out, name, markdown, rows)``: ``name.md`` and ``name.csv`` in the folder ``out``.
+- ``write_csv(path, rows)`` and ``write_results(out, name, markdown, rows)``: a CSV of dict rows,
+  and ``name.md`` with ``name.csv`` in the folder ``out``.
 """
 
 from __future__ import annotations
@@ -55,11 +56,16 @@ def command_line(script_file, argv=None) -> str:
     return f"python {path.parent.name}/{path.name} {arguments_text(argv)}"
 
 
-def write_results(out: Path, name: str, markdown: str, rows: list[dict]) -> None:
-    """Write ``markdown`` to ``out/name.md`` and ``rows`` (dicts with the first row's keys) to ``out/name.csv``."""
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.md").write_text(markdown)
-    with open(out / f"{name}.csv", "w", newline="") as handle:
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """``rows`` (dicts, the columns the first row's keys) as a CSV file with a header line."""
+    with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
+
+
+def write_results(out: Path, name: str, markdown: str, rows: list[dict]) -> None:
+    """Write ``markdown`` to ``out/name.md`` and ``rows`` to ``out/name.csv`` (``write_csv``), making ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.md").write_text(markdown)
+    write_csv(out / f"{name}.csv", rows)
