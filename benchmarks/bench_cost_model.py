@@ -11,7 +11,7 @@ is kept. The load average is recorded before and after. Writes
 - the fit ``a + b N + c N Nc`` per (backend, integrator, threads) to --fit
   (``openmm_kernelbd/data/cost_model.csv``, which ``cost_model.CostModel.load`` reads).
 
-    flock /tmp/kbd-timing.lock python benchmarks/bench_cost_model.py
+    python benchmarks/bench_cost_model.py
     python benchmarks/bench_cost_model.py --quick --output /tmp/cost --fit /tmp/cost/fit.csv
 """
 
@@ -29,7 +29,7 @@ from openmm_kernelbd.workflows.cost_model import fit, write_fit
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability import critical_timestep
-from openmm_kernelbd.scripting import script_parser
+from openmm_kernelbd.scripting import command_line, script_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("backend", "integrator", "threads", "particles", "nc", "ms_per_step", "ms_min", "ms_max", "steps_per_pass")
@@ -104,7 +104,7 @@ def main(argv=None):
     header = "\n".join([
         "# Cost model: ms/step of the Table 1 melt",
         "",
-        f"Command: `flock /tmp/kbd-timing.lock python benchmarks/bench_cost_model.py{' --quick' if args.quick else ''}`",
+        f"Command: `{command_line(__file__, argv).strip()}`",
         f"Machine: {describe_machine()}. Load average (1, 5, 15 min) {load_before} before, {load_after} after;",
         "a shared 2-core machine, other work may have run at the same time.",
         f"{args.passes} interleaved passes; NVT at the reference density, dt = 0.1 dt_crit, CPU platform.",
