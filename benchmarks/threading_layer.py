@@ -45,7 +45,7 @@ LAYERS = ("workqueue", "tbb")
 BACKENDS = ("numba", "numba-mixed")
 
 
-def blocks(variants: dict, blocks_: int, warm: int, timed: int, calls: int = 1) -> dict:
+def time_in_blocks(variants: dict, blocks: int, warm: int, timed: int, calls: int = 1) -> dict:
     """Wall seconds per call of each variant, in alternating blocks.
 
     Each block makes ``warm`` untimed calls, then ``timed`` timed ones: the first
@@ -54,7 +54,7 @@ def blocks(variants: dict, blocks_: int, warm: int, timed: int, calls: int = 1) 
     ``calls`` is the count each call stands for (steps per ``step(calls)``).
     """
     samples = {key: [] for key in variants}
-    for _ in range(blocks_):
+    for _ in range(blocks):
         for key, call in variants.items():
             for _ in range(warm):
                 call()
@@ -85,7 +85,7 @@ def step_simulations(n_particles: int, nc: float, backend: str) -> dict:
     }  # fmt: skip
 
 
-def worker(sizes, nc, repeats: int) -> list[dict]:
+def worker(sizes, nc, blocks: int) -> list[dict]:
     """This process's rows: the force call and the step on 1 and 2 threads, each backend and N."""
     sys.path.insert(0, str(REPOSITORY / "benchmarks"))
     import numba
@@ -108,8 +108,8 @@ def worker(sizes, nc, repeats: int) -> list[dict]:
             count = max(1, round(0.05 / ((time.perf_counter() - start) / 2)))  # steps in a call of about 50 ms
             steps = {t: (lambda s=s: s.step(count)) for t, s in simulations.items()}
             for what, variants, per_call in (("force call", calls, 1), ("step", steps, count)):
-                first = blocks(variants, 2 * repeats, 0, 1, per_call)  # the first call after a change of thread count
-                steady = blocks(variants, repeats, 3, 5, per_call)
+                first = time_in_blocks(variants, 2 * blocks, 0, 1, per_call)  # the first call after a change of thread count
+                steady = time_in_blocks(variants, blocks, 3, 5, per_call)
                 for threads in (1, 2):
                     rows.append({"what": what, "backend": backend, "n": n_particles, "threads": threads,
                                  "wall_median_ms": 1e3 * statistics.median(steady[threads]),
@@ -121,12 +121,12 @@ def worker(sizes, nc, repeats: int) -> list[dict]:
     return rows
 
 
-def run_rounds(sizes, nc, repeats, rounds, out=print) -> list[dict]:
+def run_rounds(sizes, nc, blocks, rounds, out=print) -> list[dict]:
     rows = []
     for round_number in range(1, rounds + 1):
         for layer in LAYERS:
             environment = {**os.environ, "NUMBA_THREADING_LAYER": layer, "NUMBA_NUM_THREADS": "2"}
-            command = [sys.executable, __file__, "--worker", "--sizes", *map(str, sizes), "--nc", str(nc), "--blocks", str(repeats)]
+            command = [sys.executable, __file__, "--worker", "--sizes", *map(str, sizes), "--nc", str(nc), "--blocks", str(blocks)]
             load = os.getloadavg()[0]
             result = subprocess.run(command, env=environment, capture_output=True, text=True, check=True)
             for row in json.loads(result.stdout.splitlines()[-1]):
