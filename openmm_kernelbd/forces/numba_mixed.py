@@ -390,6 +390,8 @@ class MixedPrecisionComputation(KernelDensityComputation):
             )
         self._row_grid = None
         self._row_cells = None
+        self._gathered = None  # the gathered rows, sized on the first call (_density_sums)
+        self._cache32 = None  # pass 1's w'/r per candidate, grown as a call needs
 
     def _setup(self, n_cells):
         """What depends on the grid only, made once per grid."""
@@ -412,11 +414,11 @@ class MixedPrecisionComputation(KernelDensityComputation):
         table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = self._setup(n_cells)
         chunks = self._n_chunks
         slots, most = _slot_counts(cell_start, table, nx, chunk_rows)
-        if getattr(self, "_gathered", None) is None or self._gathered.shape[2] < slots.max() + most:
+        if self._gathered is None or self._gathered.shape[2] < slots.max() + most:
             # x, y, z (float32), the particle index (int32, in the float32 array), then pass 1's
             # keys and kernel sums, which pass 2 overwrites with f' and the slots' forces.
             self._gathered = _staggered(8 * chunks, int(1.1 * slots.max()) + most).reshape(8, chunks, -1)
-        if getattr(self, "_cache32", None) is None:
+        if self._cache32 is None:
             # each particle's candidates: 5 x 13 cells of the mean occupancy, and some room
             per_cell = len(sorted_positions[0]) / float(np.prod(n_cells))
             self._cache32 = np.empty((chunks, int(1.3 * 65 * per_cell * len(sorted_positions[0]) / chunks) + 64), dtype=np.float32)
