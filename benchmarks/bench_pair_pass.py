@@ -3,8 +3,9 @@
 For each N (Table 1 HDPE melt, Nm = 32, kt_rm = 1, Nc = 128 by default, a
 uniform random configuration at the reference density) the script builds the
 ``KernelDensityComputation`` of this tree and the one of ``--before`` (a git
-commit: its ``forces/cell_pass.py`` and ``forces/numba_eos.py`` are loaded
-from git as extra modules of this package, so both share everything else),
+commit: its ``forces/cell_pass.py`` and ``forces/numba_eos.py``, with
+``--mixed`` its ``forces/numba_mixed.py`` too, are loaded from git as extra
+modules of this package, so both share everything else),
 then calls them alternately, ``--repeats`` times each, and reports the median
 and the minimum CPU time per call (``time.process_time``: on a shared machine
 the time the process was descheduled does not count; the minimum is the least
@@ -22,6 +23,7 @@ OpenMM's particles sorted in space (a persistent permutation) could buy.
     python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
     python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
     python benchmarks/bench_pair_pass.py --mixed --threads 1 2 --out docs/benchmarks/mixed_pass/threads   # numba-mixed
+    python benchmarks/bench_pair_pass.py --mixed --before 6226fa3 --out docs/benchmarks/mixed_pass/fixed_costs
     python benchmarks/bench_pair_pass.py --threads 1 2 --phase-clock wall --out docs/benchmarks/threading_layer/phases
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
@@ -54,15 +56,17 @@ from openmm_kernelbd.scenes import hdpe_melt
 REPOSITORY = Path(__file__).resolve().parents[1]
 
 
-def load_before(commit: str):
-    """``KernelDensityComputation`` as it was at ``commit`` (its cell_pass and numba_eos from git)."""
+def load_before(commit: str, mixed: bool = False):
+    """``KernelDensityComputation`` (``mixed``: ``MixedPrecisionComputation``) as it was at ``commit``
+    (its cell_pass, numba_eos and numba_mixed from git)."""
     names = {}
-    for module in ("cell_pass", "numba_eos"):
+    for module in ("cell_pass", "numba_eos") + (("numba_mixed",) if mixed else ()):
         text = subprocess.run(
             ["git", "show", f"{commit}:openmm_kernelbd/forces/{module}.py"],
             cwd=REPOSITORY, check=True, capture_output=True, text=True,
         ).stdout  # fmt: skip
         text = text.replace("from .cell_pass import", "from .before_cell_pass import")
+        text = text.replace("from .numba_eos import", "from .before_numba_eos import")
         name = f"openmm_kernelbd.forces.before_{module}"
         spec = importlib.util.spec_from_loader(name, loader=None)
         module_object = importlib.util.module_from_spec(spec)
@@ -72,7 +76,7 @@ def load_before(commit: str):
         names[module] = module_object
     # Its profile() may predate the clock argument: give it the CPU clock through its time module.
     names["numba_eos"].time = types.SimpleNamespace(perf_counter=time.process_time)
-    return names["numba_eos"].KernelDensityComputation
+    return names["numba_mixed"].MixedPrecisionComputation if mixed else names["numba_eos"].KernelDensityComputation
 
 
 def phase_profile(computation, positions, box, cw, repeats: int, clock=time.process_time) -> dict:
@@ -108,7 +112,7 @@ def run(sizes, nc, before, threads, repeats, locality=False, out=print, mixed=Fa
     rows = []
     classes = {"this tree": MixedPrecisionComputation if mixed else KernelDensityComputation}
     if before:
-        classes = {f"before ({before})": load_before(before), **classes}
+        classes = {f"before ({before})": load_before(before, mixed), **classes}
     for n_particles in sizes:
         model, positions, box = scene(n_particles, nc)
         inputs = {"random order": positions}
@@ -184,7 +188,7 @@ def main(argv=None) -> int:
     parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "pair_pass", quick="N = 600, Nc = 32, 3 repeats, no before")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
     parser.add_argument("--nc", type=int, default=128)
-    parser.add_argument("--before", help="a git commit to time against (its cell_pass.py and numba_eos.py)")
+    parser.add_argument("--before", help="a git commit to time against (its cell_pass.py and numba_eos.py; with --mixed, numba_mixed.py too)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="numba thread counts, each timed")
     parser.add_argument("--locality", action="store_true", help="also time this tree on the positions put in cell order")
     parser.add_argument("--repeats", type=int, default=40)

@@ -37,7 +37,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, _sum_chunks, sort_into_cells, unsort_forces
+from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, sum_chunks, sort_into_cells, unsort_forces
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scripting import script_parser, write_csv
@@ -208,7 +208,7 @@ class SimdPassTrial(KernelDensityComputation):
             chunk_cells = np.concatenate(([0], chunk_cells, [len(cell_start) - 1])).astype(np.int64)
             nsum = np.empty((chunks, n))
             _density_pass(xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, self.cutoff**2, self._w_poly, nsum)
-            nsum = _sum_chunks(nsum)
+            nsum = sum_chunks(nsum)
             mark("density_pass")
             density = cw * (nsum + self._self_value)
             energy = float(np.sum(self.fluid.f_ex(density)))

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, _sum_chunks, sort_into_cells, unsort_forces
+from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, sum_chunks, sort_into_cells, unsort_forces
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 # The package's pair loop, copy and slot sum, which this layout shares with it.
 from openmm_kernelbd.forces.numba_mixed import _force_pairs, _horner, _slot_forces
@@ -241,7 +241,7 @@ class MixedPassTrial(KernelDensityComputation):
             mark("cell_list")
             nsum = np.empty((chunks, n))
             _density_pass(xs, ys, zs, box, cell_start, run_start, runs, chunk_cells, cutoff2, w32, g32, nsum, self._dense)
-            nsum = _sum_chunks(nsum)
+            nsum = sum_chunks(nsum)
             mark("density_pass")
             density = cw * (nsum + self._self_value)
             self.last_density = density

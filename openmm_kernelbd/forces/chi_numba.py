@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from ..kernels import PolynomialKernel
-from .cell_pass import CellPairPass, horner, jit, run_chunks, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, all_finite, horner, jit, run_chunks, sort_into_cells, unsort_forces
 from .customgb import CHI, CW
 
 
@@ -106,7 +106,7 @@ class ChiComputation(CellPairPass):
         positions, box = self._inputs(positions, box_lengths)
         if positions.shape != (len(self.species), 3):
             raise ValueError(f"positions must be an ({len(self.species)}, 3) array, got shape {positions.shape}")
-        if not np.isfinite(positions).all():
+        if not all_finite(positions):
             self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)
         n_cells = self._cells(box)

@@ -39,7 +39,7 @@ import openmm
 from ..fluid import Fluid
 from ..kernels import LUCY, PolynomialKernel
 from . import live
-from .cell_pass import PAIR_FASTMATH, CellPairPass, jit, run_chunks, sort_into_cells, unsort_forces
+from .cell_pass import PAIR_FASTMATH, CellPairPass, all_finite, jit, run_chunks, sort_into_cells, unsort_forces
 from .customgb import CW
 
 
@@ -178,7 +178,7 @@ class KernelDensityComputation(CellPairPass):
         mark = (lambda name: marks.append((name, clock()))) if marks is not None else (lambda name: None)
         mark("start")
         positions, box = self._inputs(positions, box_lengths)
-        if not np.isfinite(positions).all():
+        if not all_finite(positions):
             # A blown-up run (the cell sort must not see NaN): NaN, like the CustomGBForce.
             self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)

@@ -55,7 +55,7 @@ import openmm
 from ..fluid import Fluid
 from ..kernels import PolynomialKernel
 from . import live
-from .cell_pass import PAIR_FASTMATH, jit, run_chunks
+from .cell_pass import PAIR_FASTMATH, jit, run_chunks, sum_chunks
 from .customgb import CW
 from .numba_eos import KernelDensityComputation
 
@@ -430,7 +430,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
                 break
             self._cache32 = np.empty((chunks, int(1.2 * needed.max()) + 64), dtype=np.float32)
         self._row_cells = (cell_start, sorted_positions[0], float(box[0]))  # what pass 2 reads with the gathered rows
-        return nsum.sum(axis=0)  # fixed order over chunks
+        return sum_chunks(nsum)  # fixed order over chunks
 
     def _sorted_forces(self, fprime):
         if self._row_cells is None:

@@ -74,7 +74,7 @@ from .. import units
 from ..density import periodic_pairs
 from ..kernels import PolynomialKernel
 from . import live
-from .cell_pass import CellPairPass, horner, jit, run_chunks, sort_into_cells, unsort_forces
+from .cell_pass import CellPairPass, all_finite, horner, jit, run_chunks, sort_into_cells, unsort_forces
 from ..terms import Term
 from .customgb import CW
 
@@ -238,7 +238,7 @@ class SquareGradientComputation(CellPairPass):
     def energy_and_forces(self, positions, box_lengths, cw: float):
         """A_SG [kJ/mol] and its forces (N, 3) [kJ/mol/nm] for ``positions`` [nm] in an orthorhombic box [nm]."""
         positions, box = self._inputs(positions, box_lengths)
-        if not np.isfinite(positions).all():
+        if not all_finite(positions):
             self.last_virial = np.full((3, 3), math.nan)
             return math.nan, np.full(positions.shape, math.nan)
         n_cells = self._cells(box)
