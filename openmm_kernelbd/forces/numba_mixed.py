@@ -295,15 +295,14 @@ def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
     the slots' virial sum u (x) F as (xx, yy, zz, xy, xz, yz).
 
     That sum equals the sum over the gathered pairs of d (x) F: each pair added +F and -F
-    to two slots, and d is the difference of their coordinates u.
+    to two slots, and d is the difference of their coordinates u. Two loops, the virial's
+    first: alone it compiles to SIMD. Summed in the scatter's loop, or in a loop after it,
+    it made the two cost twice what they cost in this order
+    (docs/benchmarks/mixed_pass/fixed_costs/).
     """
     wxx = wyy = wzz = wxy = wxz = wyz = 0.0
     for t in range(m):
-        j = gj[t]
         fx, fy, fz = np.float64(ax[t]), np.float64(ay[t]), np.float64(az[t])
-        buffer[j, 0] += fx
-        buffer[j, 1] += fy
-        buffer[j, 2] += fz
         ux, uy, uz = np.float64(gx[t]), np.float64(gy[t]), np.float64(gz[t])
         wxx += ux * fx
         wyy += uy * fy
@@ -311,6 +310,11 @@ def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
         wxy += ux * fy
         wxz += ux * fz
         wyz += uy * fz
+    for t in range(m):
+        j = gj[t]
+        buffer[j, 0] += np.float64(ax[t])
+        buffer[j, 1] += np.float64(ay[t])
+        buffer[j, 2] += np.float64(az[t])
     return wxx, wyy, wzz, wxy, wxz, wyz
 
 
