@@ -385,6 +385,31 @@ def test_a_density_beyond_the_eos_range_gives_nan_like_customgb():
     assert np.all(np.isnan(forces))
 
 
+def test_the_cell_sort_wraps_coordinates_outside_the_box_into_it():
+    """sort_into_cells against numpy's floor modulo, for coordinates boxes away and at the box's edges."""
+    from openmm_kernelbd.forces.cell_pass import all_finite, sort_into_cells
+
+    rng = np.random.default_rng(5)
+    box = np.array([3.0, 4.0, 5.0])
+    n_cells = np.array([6, 8, 10])
+    inside = rng.uniform(0.0, box, (400, 3))
+    moved = inside + box * rng.integers(-6, 7, inside.shape)
+    # at the edges: exactly 0, L, -L, 3L, and a rounding below 0 (which wraps to L itself)
+    edges = np.array([[0.0, 4.0, -5.0], [3.0, -4.0, 15.0], [-1e-17, 8.0, 5.0 * (1 - 1e-16)]])
+    positions = np.concatenate([moved, edges])
+    xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
+    wrapped = np.stack([xs, ys, zs], axis=1)
+    assert np.all((wrapped >= 0.0) & (wrapped < box))
+    # the same point as numpy's floor modulo, up to rounding (and to one box length at the edge)
+    difference = wrapped - np.mod(positions[order], box)
+    assert np.all(np.abs(difference - box * np.round(difference / box)) < 1e-12)
+    # every particle sits in the cell its wrapped coordinates give (x fastest)
+    cells = np.minimum((wrapped * n_cells / box).astype(int), n_cells - 1)
+    flat = (cells[:, 2] * n_cells[1] + cells[:, 1]) * n_cells[0] + cells[:, 0]
+    assert np.all(np.diff(flat) >= 0) and np.array_equal(np.searchsorted(flat, np.arange(len(cell_start)), "left"), cell_start)
+    assert all_finite(positions) and not all_finite(np.concatenate([positions, [[0.0, np.inf, 0.0]]]))
+
+
 def test_nan_positions_give_nan_not_a_crash():
     model, _ = build("helfand", 32, 1.0)
     positions, box = configuration(model, 300, 1.0, seed=2)

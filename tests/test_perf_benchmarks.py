@@ -143,6 +143,15 @@ def test_threading_layer_quick(tmp_path):
     assert "efficiency, first calls" in (tmp_path / "threading_layer.md").read_text()
 
 
+def test_fixed_costs_quick(tmp_path):
+    run("fixed_costs.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "fixed_costs.csv")))
+    assert {row["piece"] for row in rows} == {"cell sort", "force sum into particle order", "finite check", "numba thread setting", "numpy EoS"}
+    assert all(0 < float(row["min_us"]) <= float(row["median_us"]) for row in rows)
+    # the forms the package replaced compute the same results as the current ones
+    assert {row["same_result"] for row in rows if row["piece"] in ("cell sort", "force sum into particle order", "finite check")} == {"True"}
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning a process to a CPU needs os.sched_setaffinity")
 def test_vcpu_speed_quick(tmp_path):
     run("vcpu_speed.py", tmp_path)

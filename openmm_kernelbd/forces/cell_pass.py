@@ -134,13 +134,16 @@ def jit(parallel: bool = False, inline: str = "never", fastmath=False):
 # -- compiled kernels --------------------------------------------------------------
 
 
-@jit()
+@jit(fastmath={"reassoc"})
 def all_finite(values):
-    """``np.isfinite(values).all()`` without the temporary array: 1-2 us instead of 6 at N = 2000."""
-    for v in values.flat:
-        if not math.isfinite(v):
-            return False
-    return True
+    """``np.isfinite(values).all()`` of a C-contiguous array without numpy's temporary boolean
+    array (this runs on every call). x * 0 is 0 for every finite x and NaN for inf and NaN,
+    so the sum is 0 exactly when all are finite; a loop without branches compiles to SIMD."""
+    flat = values.reshape(values.size)  # a view; iterating ravel() or two indices stayed scalar
+    total = 0.0
+    for t in range(flat.shape[0]):
+        total += flat[t] * 0.0
+    return total == 0.0
 
 
 @jit()
@@ -152,26 +155,36 @@ def sort_into_cells(positions, box, n_cells):
     """
     n = positions.shape[0]
     nx, ny, nz = n_cells[0], n_cells[1], n_cells[2]
-    # cells per nm: a multiply per coordinate instead of a divide (a third of the sort at N = 2000)
-    scale = np.empty(3)
-    for d in range(3):
-        scale[d] = n_cells[d] / box[d]
+    lx, ly, lz = box[0], box[1], box[2]
+    # Inverse edges and cells per nm: multiplies instead of divides, and a first loop without
+    # branches, which compiles to SIMD. Branching on whether a coordinate is in the box was
+    # faster on positions in it but far slower once particles had diffused out, as they have
+    # in a long run (docs/benchmarks/mixed_pass/fixed_costs/).
+    ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / lz
+    sx, sy, sz = nx / lx, ny / ly, nz / lz
     wrapped = np.empty((n, 3))
     cell = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        x -= lx * np.floor(x * ix)
+        y -= ly * np.floor(y * iy)
+        z -= lz * np.floor(z * iz)
+        # x/length's rounding may leave a coordinate a rounding error outside [0, length)
+        x = x + lx if x < 0.0 else x
+        y = y + ly if y < 0.0 else y
+        z = z + lz if z < 0.0 else z
+        x = x - lx if x >= lx else x
+        y = y - ly if y >= ly else y
+        z = z - lz if z >= lz else z
+        # still outside by a rounding (or NaN, which the callers reject first): 0
+        x = x if (0.0 <= x) & (x < lx) else 0.0
+        y = y if (0.0 <= y) & (y < ly) else 0.0
+        z = z if (0.0 <= z) & (z < lz) else 0.0
+        wrapped[i, 0], wrapped[i, 1], wrapped[i, 2] = x, y, z
+        cell[i] = (min(int(z * sz), nz - 1) * ny + min(int(y * sy), ny - 1)) * nx + min(int(x * sx), nx - 1)
     counts = np.zeros(nx * ny * nz + 1, dtype=np.int64)
     for i in range(n):
-        k = 0
-        for d in (2, 1, 0):
-            length = box[d]
-            x = positions[i, d]
-            if not (0.0 <= x < length):  # a coordinate in the box needs no divide to wrap
-                x -= length * math.floor(x / length)
-                if x >= length:  # x/length rounded up to 1
-                    x = 0.0
-            wrapped[i, d] = x
-            k = k * n_cells[d] + min(int(x * scale[d]), n_cells[d] - 1)
-        cell[i] = k
-        counts[k + 1] += 1
+        counts[cell[i] + 1] += 1
     for k in range(nx * ny * nz):
         counts[k + 1] += counts[k]
     cell_start = counts.copy()
@@ -405,8 +418,8 @@ def sum_chunks(buffers):
 
 @jit(inline="always")
 def _unsort_range(forces, order, out, first, last):
-    # x, y and z summed side by side: a loop over d around the loop over chunks took
-    # 4.6 times as long at N = 2000 on one chunk (20 us against 4.3)
+    # x, y and z summed side by side, with no loop over them around the loop over chunks:
+    # that nesting compiled to a loop several times slower on one chunk
     for k in range(first, last):
         x, y, z = forces[0, k, 0], forces[0, k, 1], forces[0, k, 2]
         for c in range(1, forces.shape[0]):
@@ -667,7 +680,7 @@ class CellPairPass:
         """Run the block on ``self.threads`` numba threads (None: numba's setting), then restore it."""
         previous = numba.get_num_threads()
         threads = previous if self.threads is None else self.threads
-        if threads != previous:  # each call to numba's thread settings costs a microsecond or two
+        if threads != previous:  # numba's thread setting is a call into its threading layer: skipped when nothing changes
             numba.set_num_threads(threads)
         try:
             yield

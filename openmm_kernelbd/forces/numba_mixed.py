@@ -296,9 +296,8 @@ def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
 
     That sum equals the sum over the gathered pairs of d (x) F: each pair added +F and -F
     to two slots, and d is the difference of their coordinates u. Two loops, the virial's
-    first: alone it compiles to SIMD. Summed in the scatter's loop, or in a loop after it,
-    it made the two cost twice what they cost in this order
-    (docs/benchmarks/mixed_pass/fixed_costs/).
+    first: alone it compiles to SIMD. Against both sums in one loop the call was 1.8 %
+    faster at N = 2000 and 0.7 % at 16 000 (docs/benchmarks/mixed_pass/fixed_costs/virial_first/).
     """
     wxx = wyy = wzz = wxy = wxz = wyz = 0.0
     for t in range(m):
