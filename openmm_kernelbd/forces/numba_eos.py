@@ -188,10 +188,13 @@ class KernelDensityComputation(CellPairPass):
             mark("cell_list")
             nsum = self._density_sums((xs, ys, zs), cell_start, box, n_cells)
             mark("density_pass")
-            n = cw * (nsum + self._self_value)
+            n = nsum  # the pass's own array: made into n in place (numpy's calls cost more than their work at N = 2000)
+            n += self._self_value
+            n *= cw
             try:
-                energy = float(np.sum(self.fluid.f_ex(n)))
-                fprime = cw * self.fluid.p_ex(n) / n**2  # Cw df/dn, df/dn = P_ex/n^2
+                energy = float(self.fluid.f_ex(n).sum())
+                fprime = cw * self.fluid.p_ex(n)
+                fprime /= n * n  # Cw df/dn, df/dn = P_ex/n^2
             except ValueError:
                 # A density outside the EoS's range (Sanchez-Lacombe at rho*):
                 # NaN, as the CustomGBForce's expression gives, so that both
