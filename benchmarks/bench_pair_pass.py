@@ -23,7 +23,7 @@ OpenMM's particles sorted in space (a persistent permutation) could buy.
     python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
     python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
     python benchmarks/bench_pair_pass.py --mixed --threads 1 2 --out docs/benchmarks/mixed_pass/threads   # numba-mixed
-    python benchmarks/bench_pair_pass.py --mixed --before 6226fa3 --out docs/benchmarks/mixed_pass/fixed_costs
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_pair_pass.py --mixed --before 6226fa3 --repeats 40 --out docs/benchmarks/mixed_pass/fixed_costs
     python benchmarks/bench_pair_pass.py --threads 1 2 --phase-clock wall --out docs/benchmarks/threading_layer/phases
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
