@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pair_pass import scene  # noqa: E402
 
 REPOSITORY = Path(__file__).resolve().parents[1]
-W32 = tuple(np.float32(v) for v in (1.0, 0.0, -6.0, 8.0, -3.0))
+W32 = tuple(np.float32(v) for v in (1.0, -6.0, 8.0, -3.0))  # Lucy's w: w_0, then w_2, w_3, w_4 (no linear term)
 G32 = tuple(np.float32(v) for v in (-12.0, 24.0, -12.0))
 
 

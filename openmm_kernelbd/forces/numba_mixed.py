@@ -192,7 +192,10 @@ def _horner(coefficients, r):
 def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficients, g_coefficients):
     """w summed over one particle's candidates (returned) and added to each; w'/r into ``out``.
 
-    Both are zero beyond rc and where the key masks the pair.
+    Both are zero beyond rc and where the key masks the pair. ``w_coefficients`` are w's
+    constant term, then those of r^2, r^3, ...: w has no linear term (the class checks), so
+    w = w_0 + r^2 (w_2 + w_3 r + ...) reuses r^2 and takes one multiply-add less than
+    Horner's scheme over all of them.
     """
     zero = np.float32(0.0)
     ni = zero
@@ -203,7 +206,7 @@ def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficie
         r2 = dx * dx + dy * dy + dz * dz
         r = np.sqrt(r2)
         counted = (r2 < cutoff2) & (pk[t] > ki)
-        w = _horner(w_coefficients, r)
+        w = w_coefficients[0] + r2 * _horner(w_coefficients[1:], r)
         w = w if counted else zero
         g = _horner(g_coefficients, r)
         out[t] = g if counted else zero
@@ -375,6 +378,14 @@ def _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gather
         _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
 
 
+def _without_the_linear_term(w_poly) -> tuple:
+    """w's coefficients in powers of r, (w_0, 0, w_2, ...), as ``_density_pairs`` takes them:
+    (w_0, w_2, w_3, ...) in float32, with w_2 = 0 added for a kernel without one. The class
+    refuses a kernel with a linear term."""
+    higher = tuple(w_poly[2:]) or (0.0,)
+    return tuple(np.float32(v) for v in (w_poly[0], *higher))
+
+
 class MixedPrecisionComputation(KernelDensityComputation):
     """``KernelDensityComputation`` with float32 pair arithmetic (module docstring; docs/precision.md).
 
@@ -405,7 +416,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
             self._rows = (
                 table, nx, np.linspace(0, rows, chunks + 1).round().astype(np.int64),
                 np.empty((rows, nx + 1), dtype=np.int64), np.empty(rows, dtype=np.int64),
-                tuple(np.float32(v) for v in self._w_poly), tuple(np.float32(v) for v in self._g_poly),
+                _without_the_linear_term(self._w_poly), tuple(np.float32(v) for v in self._g_poly),
                 np.float32(self.cutoff**2),
             )  # fmt: skip
         return self._rows
