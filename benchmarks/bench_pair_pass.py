@@ -19,11 +19,15 @@ that keeps one count: ``threading_layer.py`` times the steady calls and gives
 the efficiency). ``--locality`` adds this
 tree called on the same positions put in its cell order: what keeping
 OpenMM's particles sorted in space (a persistent permutation) could buy.
+``--processes K`` repeats the comparison in K fresh processes and tabulates the
+ratio of the two per process: the same comparison moves by a few per cent from
+one process to the next (each lays out its arrays differently in memory).
 
     python benchmarks/bench_pair_pass.py --before 7f2a828 --locality --out docs/benchmarks/pair_pass
     python benchmarks/bench_pair_pass.py --threads 1 2 --sizes 2000 16000 128000 --out docs/benchmarks/threads
     python benchmarks/bench_pair_pass.py --mixed --threads 1 2 --out docs/benchmarks/mixed_pass/threads   # numba-mixed
     NUMBA_NUM_THREADS=1 python benchmarks/bench_pair_pass.py --mixed --before 6226fa3 --repeats 40 --out docs/benchmarks/mixed_pass/fixed_costs
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_pair_pass.py --mixed --before 6226fa3 --processes 5 --out docs/benchmarks/mixed_pass/fixed_costs/processes
     python benchmarks/bench_pair_pass.py --threads 1 2 --phase-clock wall --out docs/benchmarks/threading_layer/phases
     python benchmarks/bench_pair_pass.py --quick --out /tmp/pair_pass      # smoke run (tests)
 
@@ -32,6 +36,7 @@ Writes ``pair_pass.md`` and ``pair_pass.csv`` to ``--out``.
 
 from __future__ import annotations
 
+import csv
 import datetime
 import importlib.util
 import os
@@ -184,6 +189,50 @@ def markdown(rows, command, machine, phase_clock="cpu") -> str:
     return "\n".join(lines) + "\n"
 
 
+def compare_in_processes(args, command: str, arguments: list[str]) -> int:
+    """``--processes K``: the same comparison in K fresh processes, one after the other, and a table
+    of this tree's CPU median over the before commit's, per process and size, with their median."""
+    if not args.before:
+        raise SystemExit("--processes compares this tree with --before: name a commit")
+    passed_on = []
+    skip = False
+    for argument in arguments:  # the command's own arguments, less --processes and --out
+        if skip:
+            skip = False
+        elif argument in ("--processes", "--out"):
+            skip = True
+        elif not argument.startswith(("--processes=", "--out=")):
+            passed_on.append(argument)
+    ratios = {}
+    for k in range(1, args.processes + 1):
+        out = args.out / f"process_{k}"
+        subprocess.run([sys.executable, __file__, *passed_on, "--out", str(out)], check=True)
+        rows = list(csv.DictReader(open(out / "pair_pass.csv")))
+        for row in rows:
+            if row["variant"] == "this tree" and row["input"] == "random order":
+                before = next(r for r in rows if r["variant"] != "this tree" and r["n"] == row["n"] and r["threads"] == row["threads"])
+                ratios.setdefault((int(row["n"]), int(row["threads"])), []).append(float(row["cpu_median_ms"]) / float(before["cpu_median_ms"]))
+    lines = [
+        "# The numba EoS force call: this tree over an earlier commit, in fresh processes",
+        "",
+        f"Made by `{command}` on {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.",
+        "",
+        f"Machine: {describe_machine()}.",
+        "",
+        f"Each process ran the comparison of `process_K/pair_pass.md` (this tree and {args.before} called alternately,"
+        " CPU time per call). The ratios are this tree's median over the other's; below 1 is faster.",
+        "",
+        "| N | threads | " + " | ".join(f"process {k}" for k in range(1, args.processes + 1)) + " | median |",
+        "|---|---|" + "---|" * (args.processes + 1),
+    ]
+    for (n, threads), values in ratios.items():
+        lines.append(f"| {n} | {threads} | " + " | ".join(f"{v:.3f}" for v in values) + f" | {statistics.median(values):.3f} |")
+    write_results(args.out, "pair_pass", "\n".join(lines) + "\n",
+                  [{"n": n, "threads": t, "process": k + 1, "ratio": v} for (n, t), values in ratios.items() for k, v in enumerate(values)])
+    print("\n".join(lines))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = script_parser(__doc__, out=REPOSITORY / "docs" / "benchmarks" / "pair_pass", quick="N = 600, Nc = 32, 3 repeats, no before")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 16000])
@@ -195,10 +244,15 @@ def main(argv=None) -> int:
     parser.add_argument("--mixed", action="store_true", help="time the numba-mixed backend's computation as 'this tree'")
     parser.add_argument("--phase-clock", choices=["cpu", "wall"], default="cpu",
                         help="the clock of the phase columns: CPU time (both threads counted) or wall clock (the serial phases' share)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="run the comparison this many times, each in a fresh process (into out/process_K), and tabulate "
+                             "this tree's time over --before's per process: a process's memory layout moves a call by a few %%")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.nc, args.repeats, args.before, args.locality = [600], 32, 3, None, True
     command = command_line(__file__, argv).strip()
+    if args.processes > 1:
+        return compare_in_processes(args, command, sys.argv[1:] if argv is None else list(argv))
     clock = time.perf_counter if args.phase_clock == "wall" else time.process_time
     rows = run(args.sizes, args.nc, args.before, args.threads, args.repeats, args.locality, mixed=args.mixed, phase_clock=clock)
     write_results(args.out, "pair_pass", markdown(rows, command, describe_machine(), args.phase_clock), rows)

@@ -143,6 +143,19 @@ def test_threading_layer_quick(tmp_path):
     assert "efficiency, first calls" in (tmp_path / "threading_layer.md").read_text()
 
 
+def test_pair_pass_compares_in_fresh_processes(tmp_path):
+    subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_pair_pass.py"), "--sizes", "600", "--nc", "32", "--repeats", "3",
+                    "--before", "HEAD", "--processes", "2", "--out", str(tmp_path)],
+                   check=True, capture_output=True, text=True, cwd=REPO, timeout=300)  # fmt: skip
+    rows = list(csv.DictReader(open(tmp_path / "pair_pass.csv")))
+    assert [(row["n"], row["threads"], row["process"]) for row in rows] == [("600", "1", "1"), ("600", "1", "2")]
+    assert all(0 < float(row["ratio"]) < 10 for row in rows)
+    # each process wrote its own comparison, with both variants
+    for k in (1, 2):
+        variants = {row["variant"] for row in csv.DictReader(open(tmp_path / f"process_{k}" / "pair_pass.csv"))}
+        assert variants == {"before (HEAD)", "this tree"}
+
+
 def test_fixed_costs_quick(tmp_path):
     run("fixed_costs.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "fixed_costs.csv")))
