@@ -416,3 +416,5 @@ def test_nan_positions_give_nan_not_a_crash():
     positions[7, 1] = np.nan
     energy, forces = computation(model).energy_and_forces(positions, [box] * 3, 1.0)
     assert np.isnan(energy) and np.all(np.isnan(forces))
+    # and the kernel density alone: NaN, not the density of a particle moved to the origin
+    assert np.all(np.isnan(computation(model).kernel_density(positions, [box] * 3, 1.0)))

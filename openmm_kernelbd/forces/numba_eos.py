@@ -139,8 +139,11 @@ class KernelDensityComputation(CellPairPass):
 
     def kernel_density(self, positions, box_lengths, cw: float = 1.0) -> np.ndarray:
         """Each particle's kernel density ``n_k = Cw (sum_{j != k} w(r_jk) + w(0))`` [nm^-3], in particle
-        order: pass 1 alone, as ``energy_and_forces`` computes it."""
+        order: pass 1 alone, as ``energy_and_forces`` computes it (NaN for every particle if a
+        position is not finite, as the energy is then)."""
         positions, box = self._inputs(positions, box_lengths)
+        if not all_finite(positions):  # the cell sort would put a NaN coordinate at 0
+            return np.full(len(positions), math.nan)
         n_cells = self._cells(box)
         with self._numba_threads():
             xs, ys, zs, order, cell_start = sort_into_cells(positions, box, n_cells)
