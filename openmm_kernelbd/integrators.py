@@ -162,7 +162,9 @@ class LeimkuhlerMatthewsNoise:
 
     def __init__(self, masses, temperature_k: float, gamma: float, dt: float, seed: int):
         masses = np.asarray(masses, dtype=float)
-        self.scale = np.sqrt(units.R_KJ * temperature_k * masses * gamma / (2.0 * dt))[:, None]
+        # s_i repeated for x, y and z: numpy's multiply broadcasting an (N, 1) column over
+        # (N, 3) is several times slower than one of two (N, 3) arrays
+        self.scale = np.repeat(np.sqrt(units.R_KJ * temperature_k * masses * gamma / (2.0 * dt))[:, None], 3, axis=1)
         self.seed = int(seed)
         self._drawn = {}
 
@@ -174,7 +176,7 @@ class LeimkuhlerMatthewsNoise:
             self._bits.state = self._start
             self._bits.advance(k * _STREAM_STRIDE)
             self._drawn = {j: r for j, r in self._drawn.items() if k - 2 <= j <= k + 1}
-            self._drawn[k] = self._generator.standard_normal(self.scale.shape[:1] + (3,))
+            self._drawn[k] = self._generator.standard_normal(self.scale.shape)
         return self._drawn[k]
 
     def __call__(self, state):
