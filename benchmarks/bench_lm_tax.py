@@ -45,7 +45,7 @@ import openmm.app as app
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
-from openmm_kernelbd.integrators import euler_maruyama_integrator, leimkuhler_matthews_integrator
+from openmm_kernelbd.integrators import LeimkuhlerMatthewsNoise, euler_maruyama_integrator, leimkuhler_matthews_integrator
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.scripting import command_line, script_parser, write_results
@@ -90,6 +90,23 @@ class _Gaussians:
             self.rng.standard_normal(out=self.out)
 
 
+class _NoiseCalls:
+    """``step(k)``: k steps of the LM noise force's own call (``LeimkuhlerMatthewsNoise``), without OpenMM:
+    its Gaussians and its arithmetic, less the PythonForce round trip."""
+
+    def __init__(self, n_particles):
+        self.noise = LeimkuhlerMatthewsNoise(np.full(n_particles, hdpe_melt(32, 1.0).fluid.mass), 450.0, 1.0, 0.1, 1)
+        self.step_count = 0
+
+    def getStepCount(self):  # the one State method the noise force reads
+        return self.step_count
+
+    def step(self, k):
+        for _ in range(k):
+            self.step_count += 1
+            self.noise(self)
+
+
 def run_size(n_particles, nc, repeats, seconds, out=print, backend="numba"):
     euler = model_simulation(n_particles, nc, "euler", backend)
     lm = model_simulation(n_particles, nc, "leimkuhler-matthews", backend)
@@ -108,6 +125,7 @@ def run_size(n_particles, nc, repeats, seconds, out=print, backend="numba"):
         "BrownianIntegrator, zero force": zero_euler.getIntegrator().step,
         "LM, zero force": zero_lm.getIntegrator().step,
         "numpy: 3N Gaussians": _Gaussians(n_particles).step,
+        "noise force's call, no OpenMM": _NoiseCalls(n_particles).step,
     }
     steps = {}
     for name, step in variants.items():
