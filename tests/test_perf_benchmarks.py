@@ -144,8 +144,9 @@ def test_threading_layer_quick(tmp_path):
 
 
 def test_pair_pass_compares_in_fresh_processes(tmp_path):
+    # --mixed --before loads the earlier numba_mixed too, with its imports pointed at the earlier modules
     subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_pair_pass.py"), "--sizes", "600", "--nc", "32", "--repeats", "3",
-                    "--before", "HEAD", "--processes", "2", "--out", str(tmp_path)],
+                    "--mixed", "--before", "HEAD", "--processes", "2", "--out", str(tmp_path)],
                    check=True, capture_output=True, text=True, cwd=REPO, timeout=300)  # fmt: skip
     rows = list(csv.DictReader(open(tmp_path / "pair_pass.csv")))
     assert [(row["n"], row["threads"], row["process"]) for row in rows] == [("600", "1", "1"), ("600", "1", "2")]
