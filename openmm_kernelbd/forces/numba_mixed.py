@@ -380,8 +380,8 @@ def _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gather
 
 def _without_the_linear_term(w_poly) -> tuple:
     """w's coefficients in powers of r, (w_0, 0, w_2, ...), as ``_density_pairs`` takes them:
-    (w_0, w_2, w_3, ...) in float32, with w_2 = 0 added for a kernel without one. The class
-    refuses a kernel with a linear term."""
+    (w_0, w_2, w_3, ...) in float32, with a 0 for r^2 where w has no term above r^0 (docs/precision.md,
+    step 4). The class refuses a kernel with a linear term."""
     higher = tuple(w_poly[2:]) or (0.0,)
     return tuple(np.float32(v) for v in (w_poly[0], *higher))
 
