@@ -174,3 +174,19 @@ def test_vcpu_speed_quick(tmp_path):
     assert [int(row["cpu"]) for row in rows] == cpus * 3  # every CPU in every round, in turn
     assert all(float(row["wall_ms"]) > 0 for row in rows)
     assert "| CPU | median ms |" in (tmp_path / "vcpu_speed.md").read_text()
+
+
+def test_pass_in_situ_quick(tmp_path):
+    # --quick: 3 rounds of 3 steps per backend and 2 calls per route alone. OpenMM's Brownian step
+    # evaluates the force once, so the timer must see exactly one call per step: the first of
+    # each round apart, the other two in the simulation route.
+    run("bench_pass_in_situ.py", tmp_path)
+    rows = list(csv.DictReader(open(tmp_path / "in_situ.csv")))
+    calls = {(row["backend"], row["route"]): int(row["calls"]) for row in rows}
+    for backend in ("numba", "numba-mixed"):
+        assert calls[(backend, "first of a round")] == 3
+        assert calls[(backend, "in a simulation")] == 3 * 2
+        assert calls[(backend, "alone, alternating backends")] == calls[(backend, "alone, back to back")] == 3 * 2
+    for row in rows:
+        assert int(row["pairs"]) > 0
+        assert 0 < float(row["ns_per_pair_min"]) <= float(row["ns_per_pair_median"])
