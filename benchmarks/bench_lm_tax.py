@@ -14,12 +14,16 @@ per round, CPU time ``time.process_time``):
   alone on the same N particles (a ``CustomExternalForce("0")``), so that their
   difference is the CustomIntegrator's own per-DOF cost;
 * ``numpy: 3N Gaussians``: ``Generator.standard_normal`` into a kept (N, 3)
-  array, what drawing LM's noise outside OpenMM would cost per step.
+  array, what the noise force drew until session 14 (on a PCG64 stream advanced to the step);
+* ``package: 3N keyed Gaussians``: ``gaussians.keyed_normals`` into a kept (N, 3) array,
+  what the noise force draws now;
+* ``noise force's call, no OpenMM``: the noise force's whole call, those Gaussians and its
+  arithmetic, without the PythonForce round trip.
 
 The tax is LM/Euler for each route. For the CustomIntegrator the bound is the
 zero-force difference: it evaluates the force once per step like Euler, so what
 it costs beyond Euler is its per-DOF expression evaluation, which the zero-force
-pair isolates. For the noise force it is the Gaussians' row plus one PythonForce
+pair isolates. For the noise force it is the keyed Gaussians' row plus one PythonForce
 round trip.
 Run with ``NUMBA_NUM_THREADS=1``::
 
@@ -45,6 +49,7 @@ import openmm.app as app
 import openmm.unit as unit
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, critical_timestep
+from openmm_kernelbd.gaussians import keyed_normals
 from openmm_kernelbd.integrators import LeimkuhlerMatthewsNoise, euler_maruyama_integrator, leimkuhler_matthews_integrator
 from openmm_kernelbd.provenance import describe_machine
 from openmm_kernelbd.scenes import hdpe_melt
@@ -90,6 +95,18 @@ class _Gaussians:
             self.rng.standard_normal(out=self.out)
 
 
+class _KeyedGaussians:
+    """``step(k)``: k draws of 3N keyed standard normals (``gaussians.keyed_normals``) into a kept array."""
+
+    def __init__(self, n_particles):
+        self.out, self.step_count = np.empty((n_particles, 3)), 0
+
+    def step(self, k):
+        for _ in range(k):
+            self.step_count += 1
+            keyed_normals(1, self.step_count, self.out)
+
+
 class _NoiseCalls:
     """``step(k)``: k steps of the LM noise force's own call (``LeimkuhlerMatthewsNoise``), without OpenMM:
     its Gaussians and its arithmetic, less the PythonForce round trip."""
@@ -125,6 +142,7 @@ def run_size(n_particles, nc, repeats, seconds, out=print, backend="numba"):
         "BrownianIntegrator, zero force": zero_euler.getIntegrator().step,
         "LM, zero force": zero_lm.getIntegrator().step,
         "numpy: 3N Gaussians": _Gaussians(n_particles).step,
+        "package: 3N keyed Gaussians": _KeyedGaussians(n_particles).step,
         "noise force's call, no OpenMM": _NoiseCalls(n_particles).step,
     }
     steps = {}
@@ -176,16 +194,17 @@ def markdown(rows, command, machine, backend="numba") -> str:
                      f"{r['steps']} | {r['load_before']:.1f} / {r['load_after']:.1f} |")
     lines += ["", "| N | LM / Euler (median) | LM / Euler (min) | LM - Euler, ms (median) | "
               "CustomIntegrator / Euler (median) | CustomIntegrator / Euler (min) | "
-              "zero-force CustomIntegrator - Brownian, ms (median) | numpy 3N Gaussians, ms (median) |",
-              "|---|---|---|---|---|---|---|---|"]
+              "zero-force CustomIntegrator - Brownian, ms (median) | numpy 3N Gaussians, ms (median) | "
+              "keyed 3N Gaussians, ms (median) |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for n in sorted({r["N"] for r in rows}):
         e, m, c = get[(n, "euler")], get[(n, "leimkuhler-matthews")], get[(n, "LM CustomIntegrator")]
         ze, zm = get[(n, "BrownianIntegrator, zero force")], get[(n, "LM, zero force")]
-        g = get[(n, "numpy: 3N Gaussians")]
+        g, keyed = get[(n, "numpy: 3N Gaussians")], get[(n, "package: 3N keyed Gaussians")]
         lines.append(f"| {n} | {m['cpu_ms_median'] / e['cpu_ms_median']:.3f} | {m['cpu_ms_min'] / e['cpu_ms_min']:.3f} | "
                      f"{m['cpu_ms_median'] - e['cpu_ms_median']:.3f} | {c['cpu_ms_median'] / e['cpu_ms_median']:.3f} | "
                      f"{c['cpu_ms_min'] / e['cpu_ms_min']:.3f} | {zm['cpu_ms_median'] - ze['cpu_ms_median']:.3f} | "
-                     f"{g['cpu_ms_median']:.3f} |")
+                     f"{g['cpu_ms_median']:.3f} | {keyed['cpu_ms_median']:.3f} |")
     return "\n".join(lines) + "\n"
 
 

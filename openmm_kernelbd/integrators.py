@@ -44,7 +44,7 @@ LM is built in one of two ways that make the same chain of positions in law:
   zero energy in its own force group, ``NOISE_FORCE_GROUP``. On the CPU, a
   CustomIntegrator runs its per-DOF expressions through a generic evaluator,
   which cost 1.24x Euler's step at N = 2000 (docs/benchmarks/lm_tax); drawing
-  the Gaussians in numpy costs a few per cent. R_k is a function of the seed and
+  the Gaussians (``gaussians.keyed_normals``) costs a few per cent. R_k is a function of the seed and
   the Context's step count k alone (``LeimkuhlerMatthewsNoise``), so every
   evaluation at one step (a ``getState(getForces=True)`` between steps, a
   barostat's trial box) gets the same noise, and a checkpoint, which keeps the
@@ -62,6 +62,7 @@ import openmm
 import openmm.unit as u
 
 from . import units
+from .gaussians import keyed_normals
 
 
 #: The names ``make_integrator`` knows.
@@ -145,8 +146,6 @@ def leimkuhler_matthews_integrator(temperature, friction_gamma, timestep) -> ope
 NOISE_FORCE_GROUP = 31
 #: The noise force's name, by which a System is recognised as integrated by LM.
 NOISE_FORCE_NAME = "Leimkuhler-Matthews noise"
-#: Draws reserved per step in the noise's PCG64 stream (3N normals use about 3N; 2^40 is never reached).
-_STREAM_STRIDE = 1 << 40
 
 
 class LeimkuhlerMatthewsNoise:
@@ -155,9 +154,8 @@ class LeimkuhlerMatthewsNoise:
     ``s_i = sqrt(kT m_i gamma/(2 dt))`` (zero for a massless particle), so that
     a 0 K ``BrownianIntegrator``'s step ``dt/(m gamma)`` times it is LM's noise
     displacement ``sqrt(kT dt/(2 m gamma)) (R_k + R_{k+1})``. R_k, (N, 3)
-    standard Gaussians, is drawn from one PCG64 stream advanced to k x 2^40
-    (a function of the seed and k alone); the last few are kept, since each is
-    used in two steps.
+    standard normals, is ``gaussians.keyed_normals(seed, k)``: a function of the
+    seed and k alone. The last few are kept, since each is used in two steps.
     """
 
     def __init__(self, masses, temperature_k: float, gamma: float, dt: float, seed: int):
@@ -170,13 +168,8 @@ class LeimkuhlerMatthewsNoise:
 
     def gaussians(self, k: int) -> np.ndarray:
         if k not in self._drawn:
-            if not hasattr(self, "_bits"):  # made lazily: a pickled copy (a copied System) makes its own
-                self._bits = np.random.PCG64(self.seed)
-                self._start, self._generator = self._bits.state, np.random.Generator(self._bits)
-            self._bits.state = self._start
-            self._bits.advance(k * _STREAM_STRIDE)
             self._drawn = {j: r for j, r in self._drawn.items() if k - 2 <= j <= k + 1}
-            self._drawn[k] = self._generator.standard_normal(self.scale.shape)
+            self._drawn[k] = keyed_normals(self.seed, k, np.empty(self.scale.shape))
         return self._drawn[k]
 
     def __call__(self, state):

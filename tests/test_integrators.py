@@ -34,6 +34,7 @@ import openmm
 import openmm.unit as u
 import pytest
 
+import gaussian_twin
 from openmm_kernelbd import KernelBDModel
 from openmm_kernelbd.integrators import (
     INTEGRATORS,
@@ -217,10 +218,8 @@ def _noise_route(n, dt, seed, masses=None, platform="Reference"):
 
 
 def _gaussians(seed, k, n):
-    """R_k as the module docstring defines it, drawn here: PCG64(seed) advanced by k x 2^40."""
-    bits = np.random.PCG64(seed)
-    bits.advance(k << 40)
-    return np.random.Generator(bits).standard_normal((n, 3))
+    """R_k as LeimkuhlerMatthewsNoise's docstring defines it, drawn by the pure-Python twin of gaussians.py."""
+    return np.array(gaussian_twin.normals(seed, k, 3 * n)).reshape(n, 3)
 
 
 def test_noise_route_steps_by_r_n_plus_r_next_and_reuses_each_gaussian():

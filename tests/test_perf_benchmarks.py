@@ -108,7 +108,8 @@ def test_lm_tax_quick(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "lm_tax.csv")))
     assert [row["variant"] for row in rows] == ["euler", "leimkuhler-matthews", "LM CustomIntegrator",
                                                 "BrownianIntegrator, zero force", "LM, zero force",
-                                                "numpy: 3N Gaussians", "noise force's call, no OpenMM"]  # fmt: skip
+                                                "numpy: 3N Gaussians", "package: 3N keyed Gaussians",
+                                                "noise force's call, no OpenMM"]  # fmt: skip
     for row in rows:
         assert 0 < float(row["cpu_ms_min"]) <= float(row["cpu_ms_median"])
     ratios = (tmp_path / "lm_tax.md").read_text().splitlines()[-1].split("|")
