@@ -19,14 +19,15 @@ Nm = 32, kt_rm = 1, Nc = 128 by default):
   the positions each Simulation had after its first two steps, ``--repeats`` calls each;
 - ``alone, back to back``: the same positions, ``--repeats`` calls of one backend in a row.
 
-Every round runs all routes of both backends in turn, so that a drift of the machine's
-speed reaches every route alike.
+Every round runs all routes of both backends in turn, and the table gives each route's
+per-round ratio to the back-to-back calls (each round's median over the same round's), which
+a change of the machine's speed between rounds does not move.
 
 The pairs inside the kernel range are counted by a k-d tree on the positions of each
 round (they move little: the melt is at its EoS density). ns per pair is each call's
 CPU time over the pairs of its round's configuration.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_pass_in_situ.py --out docs/benchmarks/mixed_pass/in_situ
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_pass_in_situ.py --rounds 60 --out docs/benchmarks/mixed_pass/in_situ
     python benchmarks/bench_pass_in_situ.py --quick --out /tmp/in_situ      # smoke run (tests)
 
 Writes ``in_situ.md`` and ``in_situ.csv`` to ``--out``.
@@ -121,6 +122,7 @@ def run_size(n_particles, nc, rounds, steps, repeats, out=print):
         for computation, cw, positions, box in alone.values():
             computation.energy_and_forces(positions, box, cw)
         pairs = {backend: [] for backend in BACKENDS}
+        per_round, seen = {}, {}
         load = os.getloadavg()[0]
         # Each round runs every route of both backends, so that a drift of the machine's speed
         # reaches all routes alike.
@@ -142,6 +144,9 @@ def run_size(n_particles, nc, rounds, steps, repeats, out=print):
                 for _ in range(repeats):
                     computation.energy_and_forces(positions, box, cw)
             times.label = None
+            for key, seconds in times.samples.items():  # this round's calls: its median per route
+                per_round.setdefault(key, []).append(statistics.median(seconds[len(seen.get(key, [])):]))
+            seen = {key: list(seconds) for key, seconds in times.samples.items()}
         load_after = os.getloadavg()[0]
     rows = []
     for backend in BACKENDS:
@@ -151,9 +156,16 @@ def run_size(n_particles, nc, rounds, steps, repeats, out=print):
             per_pair = alone_pairs[backend] if route.startswith("alone") else mean_pairs
             ns = sorted(1e9 * s / per_pair for s in seconds)
             quartiles = statistics.quantiles(ns, n=4) if len(ns) > 1 else ns * 3
+            # each round's median over the same round's back-to-back median, per pair: a drift of
+            # the machine's speed between rounds cancels
+            reference = alone_pairs[backend]
+            ratios = sorted((m / per_pair) / (b / reference) for m, b in zip(per_round[(backend, route)], per_round[(backend, "alone, back to back")]))
+            ratio_quartiles = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
             rows.append({"N": n_particles, "Nc": nc, "backend": backend, "route": route, "calls": len(ns),
                          "pairs": round(per_pair), "ns_per_pair_median": statistics.median(ns), "ns_per_pair_q1": quartiles[0],
-                         "ns_per_pair_q3": quartiles[2], "ns_per_pair_min": ns[0], "load_before": load, "load_after": load_after})  # fmt: skip
+                         "ns_per_pair_q3": quartiles[2], "ns_per_pair_min": ns[0], "per_round_ratio_median": statistics.median(ratios),
+                         "per_round_ratio_q1": ratio_quartiles[0], "per_round_ratio_q3": ratio_quartiles[2],
+                         "load_before": load, "load_after": load_after})  # fmt: skip
             out(f"N = {n_particles}, {backend}, {route}: {rows[-1]['ns_per_pair_median']:.2f} ns/pair "
                 f"[{quartiles[0]:.2f}, {quartiles[2]:.2f}], {len(ns)} calls, load {load:.1f}")
     return rows
@@ -169,15 +181,18 @@ def markdown(rows, command, machine) -> str:
         "",
         "Table 1 HDPE melt (Nm = 32, kt_rm = 1), Euler, NVT, dt = 0.1 dt_crit, OpenMM CPU platform, `Threads` 1, "
         "one numba thread. CPU time of each `energy_and_forces` call (`time.process_time`) over the pairs inside "
-        "the kernel range (k-d tree); median [quartiles] and minimum over the calls. Routes: the script's docstring.",
+        "the kernel range (k-d tree); median [quartiles] and minimum over the calls. 'per round / back to back' "
+        "is each round's median ns/pair of the route over the same round's median alone back to back, "
+        "median [quartiles] over the rounds. Routes: the script's docstring.",
         "",
-        "| N / Nc | backend | route | calls | pairs | ns/pair, median [quartiles] | ns/pair, min | load before / after |",
-        "|---|---|---|---|---|---|---|---|",
+        "| N / Nc | backend | route | calls | pairs | ns/pair, median [quartiles] | ns/pair, min | per round / back to back | load before / after |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['N']} / {r['Nc']} | {r['backend']} | {r['route']} | {r['calls']} | {r['pairs']} | "
                      f"{r['ns_per_pair_median']:.2f} [{r['ns_per_pair_q1']:.2f}, {r['ns_per_pair_q3']:.2f}] | "
-                     f"{r['ns_per_pair_min']:.2f} | {r['load_before']:.1f} / {r['load_after']:.1f} |")
+                     f"{r['ns_per_pair_min']:.2f} | {r['per_round_ratio_median']:.3f} [{r['per_round_ratio_q1']:.3f}, "
+                     f"{r['per_round_ratio_q3']:.3f}] | {r['load_before']:.1f} / {r['load_after']:.1f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -191,3 +191,6 @@ def test_pass_in_situ_quick(tmp_path):
     for row in rows:
         assert int(row["pairs"]) > 0
         assert 0 < float(row["ns_per_pair_min"]) <= float(row["ns_per_pair_median"])
+        assert float(row["per_round_ratio_q1"]) <= float(row["per_round_ratio_median"]) <= float(row["per_round_ratio_q3"])
+        if row["route"] == "alone, back to back":  # the reference of the per-round ratios
+            assert float(row["per_round_ratio_median"]) == 1.0
