@@ -54,6 +54,9 @@ def _compiled(inline: str = "never"):
     return decorate
 
 
+#: The generator's name, kept in checkpoints of LM runs (running/checkpoint.py): a run resumed
+#: under another generator continues correctly in law, but not with the numbers it would have drawn.
+GENERATOR = "keyed_normals 1 (SplitMix64-keyed xoshiro256**, 256-layer ziggurat)"
 #: Layers of the ziggurat: the lowest 8 bits of a word pick one.
 LAYERS = 256
 #: 2^-53: a 53-bit integer times this is a uniform number in [0, 1).

@@ -5,9 +5,11 @@ that SIGKILLs itself mid-run, after its checkpoint and after it has written
 CSV rows and DCD frames past it, then resumes it with ``--resume``.
 """
 
+import json
 import struct
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import mdtraj
@@ -17,7 +19,17 @@ import openmm.unit as u
 import pytest
 
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, cli
-from openmm_kernelbd.running.checkpoint import dcd_layout, load_checkpoint, save_checkpoint, truncate_csv, truncate_dcd
+from openmm_kernelbd.gaussians import GENERATOR
+from openmm_kernelbd.running.checkpoint import (
+    CheckpointError,
+    check_record,
+    dcd_layout,
+    load_checkpoint,
+    manifest_path,
+    save_checkpoint,
+    truncate_csv,
+    truncate_dcd,
+)
 from openmm_kernelbd.running.runner import run
 from openmm_kernelbd.scenes import hdpe_melt
 from openmm_kernelbd.stability.guard import StabilityGuard
@@ -86,11 +98,34 @@ def _cli_simulation(integrator="euler"):
     return model.create_simulation(200, dynamics, platform="Reference")
 
 
-def _small_simulation(pressure=None):
+def _small_simulation(pressure=None, integrator="euler"):
     scene = hdpe_melt(32, 1.0)
     model = KernelBDModel(scene.fluid, n_neighbors=32)
-    dynamics = BrownianDynamics(timestep=10 * u.picosecond, friction=scene.friction, pressure=pressure)
+    dynamics = BrownianDynamics(timestep=10 * u.picosecond, friction=scene.friction, pressure=pressure, integrator=integrator)
     return model, dynamics, model.create_simulation(200, dynamics, platform="Reference")
+
+
+def test_an_lm_checkpoint_names_its_noise_generator_and_a_resume_checks_it(tmp_path):
+    _, _, simulation = _small_simulation(integrator="leimkuhler-matthews")
+    path = tmp_path / "c.chk"
+    save_checkpoint(simulation, path)
+    manifest = manifest_path(path)
+    record = json.loads(manifest.read_text())
+    assert record["simulation"]["noise"] == GENERATOR
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_record(simulation, path)  # the same generator: silent
+    del record["simulation"]["noise"]  # as written before the record named it (numpy's PCG64 then)
+    manifest.write_text(json.dumps(record))
+    with pytest.warns(RuntimeWarning, match="numpy's PCG64; it resumes with keyed_normals 1"):
+        check_record(simulation, path)
+    record["simulation"]["noise"] = "another generator"
+    manifest.write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match=r"changed: noise keyed_normals 1 .* \(was another generator\)"):
+        check_record(simulation, path)
+    _, _, euler = _small_simulation()
+    save_checkpoint(euler, path)
+    assert "noise" not in json.loads(manifest.read_text())["simulation"]  # Euler's noise is OpenMM's own
 
 
 def test_run_saves_checkpoints_on_multiples_of_the_interval_and_at_the_end(tmp_path, monkeypatch):

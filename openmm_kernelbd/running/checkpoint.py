@@ -39,11 +39,13 @@ import json
 import os
 import pickle
 import struct
+import warnings
 from pathlib import Path
 
 import openmm
 
-from ..integrators import integration_scheme
+from ..gaussians import GENERATOR
+from ..integrators import integration_scheme, noise_force
 
 #: Version of the manifest's layout.
 MANIFEST_FORMAT = 1
@@ -98,6 +100,8 @@ def simulation_record(simulation) -> dict:
     }
     if hasattr(integrator, "getTemperature"):
         record["temperature_k"] = repr(integrator.getTemperature().value_in_unit(openmm.unit.kelvin))
+    if noise_force(simulation.system) is not None:  # LM's noise, drawn by the package
+        record["noise"] = GENERATOR
     for force in simulation.system.getForces():
         if isinstance(force, openmm.MonteCarloBarostat):
             record["barostat"] = {"pressure_bar": repr(force.getDefaultPressure().value_in_unit(openmm.unit.bar)),
@@ -241,6 +245,11 @@ def check_record(simulation, path) -> None:
     changed = [f"{key} {now.get(key)} (was {value})" for key, value in written.items() if key != "openmm" and now.get(key) != value]
     if changed:
         raise CheckpointError(f"{path} was written by another kind of Simulation; changed: {', '.join(changed)}")
+    if "noise" in now and "noise" not in written:
+        # written before the record named the generator: LM's noise then came from numpy's PCG64
+        warnings.warn(f"{path} was written when LM's noise was drawn by numpy's PCG64; it resumes with "
+                      f"{now['noise']}: the run continues correctly in law, but not with the numbers the "
+                      "earlier version would have drawn", RuntimeWarning, stacklevel=2)
 
 
 def truncate_csv(path, step: int) -> int:
