@@ -29,10 +29,10 @@ Run with ``NUMBA_NUM_THREADS=1``::
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --repeats 301 --seconds 0.03 --out docs/benchmarks/lm_tax
     NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --backend numba-mixed --repeats 301 --seconds 0.03 --out docs/benchmarks/lm_tax/numba_mixed
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out lm-tax-quick
 
 On a machine whose speed switches for seconds at a time, short turns and many rounds keep a
 round's Euler and LM turns in one spell (docs/benchmarks/lm_tax/lm_tax.md, notes).
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_lm_tax.py --quick --out lm-tax-quick
 
 Writes ``lm_tax.md`` and ``lm_tax.csv`` to ``--out``.
 """
