@@ -62,7 +62,6 @@ import openmm
 import openmm.unit as u
 
 from . import units
-from .gaussians import keyed_normals
 
 
 #: The names ``make_integrator`` knows.
@@ -168,6 +167,8 @@ class LeimkuhlerMatthewsNoise:
 
     def gaussians(self, k: int) -> np.ndarray:
         if k not in self._drawn:
+            from .gaussians import keyed_normals  # here, so that importing the package does not load numba
+
             self._drawn = {j: r for j, r in self._drawn.items() if k - 2 <= j <= k + 1}
             self._drawn[k] = keyed_normals(self.seed, k, np.empty(self.scale.shape))
         return self._drawn[k]

@@ -106,3 +106,14 @@ def test_without_numba_the_same_code_gives_the_same_numbers():
     )
     result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120)
     assert bytes.fromhex(result.stdout.strip()) == keyed_normals(9, 41, np.empty(3000)).tobytes()
+
+
+def test_importing_the_package_does_not_load_numba():
+    # forces/__init__.py: numba is imported only when a numba force or term is built, or, here,
+    # when LM's noise first draws. The integrators and the checkpoints import gaussians.py lazily.
+    code = (
+        "import sys\n"
+        "import openmm_kernelbd, openmm_kernelbd.integrators, openmm_kernelbd.running.checkpoint, openmm_kernelbd.cli\n"
+        "assert 'numba' not in sys.modules, 'numba was imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -44,7 +44,6 @@ from pathlib import Path
 
 import openmm
 
-from ..gaussians import GENERATOR
 from ..integrators import integration_scheme, noise_force
 
 #: Version of the manifest's layout.
@@ -101,6 +100,8 @@ def simulation_record(simulation) -> dict:
     if hasattr(integrator, "getTemperature"):
         record["temperature_k"] = repr(integrator.getTemperature().value_in_unit(openmm.unit.kelvin))
     if noise_force(simulation.system) is not None:  # LM's noise, drawn by the package
+        from ..gaussians import GENERATOR  # here, so that importing the package does not load numba
+
         record["noise"] = GENERATOR
     for force in simulation.system.getForces():
         if isinstance(force, openmm.MonteCarloBarostat):
