@@ -40,7 +40,7 @@ except ImportError:  # the package runs without numba (the CustomGBForce backend
 def _compiled(inline: str = "never"):
     """numba's ``njit`` (cached on disk where it can be) or, without numba, the plain function.
 
-    In Python the same code gives the same numbers, slowly: a few ms per thousand.
+    In Python the same code gives the same numbers, far more slowly.
     """
 
     def decorate(function):
