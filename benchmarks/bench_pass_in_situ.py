@@ -42,11 +42,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import openmm.unit as unit
-
 from openmm_kernelbd import KernelBDModel
-from openmm_kernelbd.density import periodic_pairs
+from openmm_kernelbd.forces.cell_pass import state_positions_and_edges
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
 from openmm_kernelbd.forces.numba_mixed import MixedPrecisionComputation
 from openmm_kernelbd.provenance import describe_machine
@@ -55,6 +52,7 @@ from openmm_kernelbd.scripting import command_line, script_parser, write_results
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_lm_tax import model_simulation  # noqa: E402
+from bench_pair_pass import cached_pairs  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 BACKENDS = ("numba", "numba-mixed")
@@ -93,13 +91,7 @@ class CallTimes:
 
 def state_of(simulation):
     """Positions [nm] (N, 3) and box edges [nm] of ``simulation`` now."""
-    state = simulation.context.getState(getPositions=True)
-    box = np.diag(state.getPeriodicBoxVectors(asNumpy=True).value_in_unit(unit.nanometer)).copy()
-    return state.getPositions(asNumpy=True).value_in_unit(unit.nanometer), box
-
-
-def pairs_of(positions, box, cutoff) -> int:
-    return len(periodic_pairs(positions, box, cutoff)[0])
+    return state_positions_and_edges(simulation.context.getState(getPositions=True))
 
 
 def alone_computation(backend, nc):
@@ -112,21 +104,22 @@ def alone_computation(backend, nc):
 def run_size(n_particles, nc, rounds, steps, repeats, out=print):
     simulations = {backend: model_simulation(n_particles, nc, "euler", backend) for backend in BACKENDS}
     alone = {backend: alone_computation(backend, nc) for backend in BACKENDS}
-    cutoff = alone["numba"][0].cutoff
+    counter = alone["numba"][0]  # any computation: cached_pairs reads its cutoff
     with CallTimes() as times:
         for simulation in simulations.values():
             simulation.step(2)  # compile, size the buffers
         # alone: each backend's computation on its Simulation's positions after those steps
         alone = {backend: (*alone[backend], *state_of(simulations[backend])) for backend in BACKENDS}
-        alone_pairs = {backend: pairs_of(positions, box, cutoff) for backend, (_, _, positions, box) in alone.items()}
+        alone_pairs = {backend: cached_pairs(counter, positions, box) for backend, (_, _, positions, box) in alone.items()}
         for computation, cw, positions, box in alone.values():
             computation.energy_and_forces(positions, box, cw)
         pairs = {backend: [] for backend in BACKENDS}
-        per_round, seen = {}, {}
+        per_round = {}
         load = os.getloadavg()[0]
         # Each round runs every route of both backends, so that a drift of the machine's speed
         # reaches all routes alike.
         for _ in range(rounds):
+            start = {key: len(seconds) for key, seconds in times.samples.items()}
             for backend, simulation in simulations.items():
                 times.label = (backend, "round")
                 simulation.step(steps)
@@ -134,7 +127,7 @@ def run_size(n_particles, nc, rounds, steps, repeats, out=print):
                 times.samples.setdefault((backend, "first of a round"), []).append(calls[0])
                 times.samples.setdefault((backend, "in a simulation"), []).extend(calls[1:])
                 times.label = None
-                pairs[backend] += [pairs_of(*state_of(simulation), cutoff)] * len(calls)
+                pairs[backend] += [cached_pairs(counter, *state_of(simulation))] * len(calls)
             for _ in range(repeats):
                 for backend, (computation, cw, positions, box) in alone.items():
                     times.label = (backend, "alone, alternating backends")
@@ -145,8 +138,7 @@ def run_size(n_particles, nc, rounds, steps, repeats, out=print):
                     computation.energy_and_forces(positions, box, cw)
             times.label = None
             for key, seconds in times.samples.items():  # this round's calls: its median per route
-                per_round.setdefault(key, []).append(statistics.median(seconds[len(seen.get(key, [])):]))
-            seen = {key: list(seconds) for key, seconds in times.samples.items()}
+                per_round.setdefault(key, []).append(statistics.median(seconds[start.get(key, 0):]))
         load_after = os.getloadavg()[0]
     rows = []
     for backend in BACKENDS:
