@@ -1,6 +1,6 @@
 """The fixed costs of one EoS force call, piece by piece, against the forms they replaced (issue 24).
 
-At N = 2000 the pair passes take about 85 % of a call; the rest is a cell sort, numpy's EoS,
+At N = 2000 the pair passes take about 85 % of a call; the rest is a cell sort, the EoS,
 the force sum back into particle order and the Python around them. This script times, on
 one thread (wall clock, the median of interleaved repeats), each piece of the current code
 next to the form it replaced, written out here:
@@ -15,7 +15,8 @@ next to the form it replaced, written out here:
   ``np.isfinite(positions).all()``;
 - numba's thread setting (``numba.get_num_threads`` and ``numba.set_num_threads``), which
   the call now touches only when the thread count changes;
-- numpy's EoS between the passes (``Fluid.f_ex`` and ``Fluid.p_ex``), for scale.
+- the EoS step between the passes: the compiled loop (``forces.eos_loop``) against the
+  numpy it replaced (the Fluid's ``f_ex`` summed and ``p_ex / n^2``, with n made in place).
 
     python benchmarks/fixed_costs.py --out docs/benchmarks/mixed_pass/fixed_costs
     python benchmarks/fixed_costs.py --quick --out /tmp/fixed_costs      # smoke run (tests)
@@ -112,6 +113,17 @@ def thread_setting():
     numba.set_num_threads(previous)
 
 
+def numpy_eos_step(fluid, nsum, self_value, cw):
+    """The EoS step as numba_eos computed it before ``eos_loop``: the Fluid's numpy methods."""
+    n = nsum.copy()  # the call made n in place from pass 1's array; a copy keeps nsum for the next repeat
+    n += self_value
+    n *= cw
+    energy = float(fluid.f_ex(n).sum())
+    fprime = cw * fluid.p_ex(n)
+    fprime /= n * n
+    return energy, fprime
+
+
 def pieces(n_particles: int):
     """Whether each replaced form agrees with the current one, and (piece, form, function) for each
     timed piece, on the Table 1 melt at N = n_particles, Nc = 128."""
@@ -121,13 +133,17 @@ def pieces(n_particles: int):
     moved = positions + box * np.random.default_rng(2).integers(-3, 4, positions.shape)
     order = sort_into_cells(positions, box, n_cells)[3]
     forces = np.random.default_rng(3).normal(size=(1, n_particles, 3))
-    density = computation.kernel_density(positions, box, model.cw)
+    self_value = model.kernel.self_value(model.rc)
+    nsum = computation.kernel_density(positions, box, model.cw) / model.cw - self_value
+    compiled = computation._compiled_eos(nsum, self_value, model.cw)
+    before = numpy_eos_step(model.fluid, nsum, self_value, model.cw)
     # the replaced forms must compute what the current ones do: checked, and written beside the times
     sorts = [sort_into_cells(positions, box, n_cells)] + [earlier_sort(positions, box, n_cells, branch) for branch in (False, True)]
     agree = {
         "cell sort": all(np.array_equal(a, b) for other in sorts[1:] for a, b in zip(sorts[0], other)),
         "force sum into particle order": bool(np.array_equal(unsort_forces(forces, order), nested_unsort(forces, order))),
         "finite check": all_finite(positions) == bool(np.isfinite(positions).all()),
+        "EoS step": f"f' {'the same bits' if np.array_equal(compiled[1], before[1]) else 'differs'}; energy {abs(compiled[0] - before[0]) / abs(before[0]):.1e} apart (relative)",
     }
     return agree, [
         ("cell sort", "in the box, no branches (now)", lambda: sort_into_cells(positions, box, n_cells)),
@@ -142,7 +158,8 @@ def pieces(n_particles: int):
         ("finite check", "np.isfinite(...).all() (before)", lambda: np.isfinite(positions).all()),
         ("numba thread setting", "one read (now, threads unchanged)", numba.get_num_threads),
         ("numba thread setting", "read, set, read, set back (before)", thread_setting),
-        ("numpy EoS", "f_ex and p_ex", lambda: (model.fluid.f_ex(density), model.fluid.p_ex(density))),
+        ("EoS step", "compiled loop, eos_loop (now)", lambda: computation._compiled_eos(nsum, self_value, model.cw)),
+        ("EoS step", "the Fluid's numpy f_ex and p_ex (before)", lambda: numpy_eos_step(model.fluid, nsum, self_value, model.cw)),
     ]
 
 

@@ -161,10 +161,14 @@ def test_pair_pass_compares_in_fresh_processes(tmp_path):
 def test_fixed_costs_quick(tmp_path):
     run("fixed_costs.py", tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "fixed_costs.csv")))
-    assert {row["piece"] for row in rows} == {"cell sort", "force sum into particle order", "finite check", "numba thread setting", "numpy EoS"}
+    assert {row["piece"] for row in rows} == {"cell sort", "force sum into particle order", "finite check", "numba thread setting", "EoS step"}
     assert all(0 < float(row["min_us"]) <= float(row["median_us"]) for row in rows)
     # the forms the package replaced compute the same results as the current ones
     assert {row["same_result"] for row in rows if row["piece"] in ("cell sort", "force sum into particle order", "finite check")} == {"True"}
+    # the compiled EoS step: f' to the bit, the energy summed in another order
+    eos = [row["same_result"] for row in rows if row["piece"] == "EoS step"]
+    assert all(note.startswith("f' the same bits; energy ") for note in eos)
+    assert float(eos[0].split("energy ")[1].split()[0]) < 1e-12
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning a process to a CPU needs os.sched_setaffinity")

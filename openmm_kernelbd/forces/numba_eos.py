@@ -4,15 +4,17 @@ The same model as the CustomGBForce of ``customgb.py``, computed by two compiled
 passes over a cell list instead of OpenMM's expression interpreter::
 
     nsum_k = sum_{j != k} w(r_jk)                  [pass 1, numba]
-    n_k    = Cw * (nsum_k + w(0))                  [numpy]
-    E      = sum_k f_ex(n_k)                       [numpy, the Fluid's own f_ex]
+    n_k    = Cw * (nsum_k + w(0))                  [the EoS step]
+    E      = sum_k f_ex(n_k)                       [the EoS step]
     F_i    = -Cw sum_j (f'_i + f'_j) w'(r_ij) (r_i - r_j)/r_ij
                                                    [pass 2, numba]
 
-with ``f'_k = df_ex/dn = P_ex(n_k)/n_k^2`` computed in numpy from the Fluid's
-``p_ex`` between the passes. The kernel polynomial and its normalisation come
-from the ``PolynomialKernel``, the free energy and pressure from the
-``EquationOfState``: no EoS code is repeated here, so every EoS works.
+with ``f'_k = df_ex/dn = P_ex(n_k)/n_k^2`` computed between the passes. The
+kernel polynomial and its normalisation come from the ``PolynomialKernel``, the
+free energy and pressure from the ``EquationOfState``: for the package's two
+EoS the step is one compiled loop that repeats their numpy methods'
+arithmetic (``eos_loop.py``, checked against them), for any other EoS the
+Fluid's own numpy ``f_ex`` and ``p_ex``, so every EoS works.
 
 Pass 1 is the shared cell pass of ``cell_pass.py``, caching for every pair
 closer than rc the partner's index, d = r_i - r_j and ``w'(r)/r``; pass 2 reads
@@ -41,6 +43,7 @@ from ..kernels import LUCY, PolynomialKernel
 from . import live
 from .cell_pass import PAIR_FASTMATH, CellPairPass, all_finite, jit, run_chunks, sort_into_cells, unsort_forces
 from .customgb import CW
+from .eos_loop import eos_step
 
 
 @jit(fastmath=PAIR_FASTMATH)
@@ -121,6 +124,7 @@ class KernelDensityComputation(CellPairPass):
             raise TypeError(f"fluid must be a Fluid, got {fluid!r}")
         super().__init__(kernel, cutoff, threads)
         self.fluid = fluid
+        self._compiled_eos = eos_step(fluid)
 
     def _settings(self):
         return {"fluid": self.fluid, "kernel": self.kernel, "cutoff": self.cutoff, "threads": self.threads}
@@ -191,13 +195,8 @@ class KernelDensityComputation(CellPairPass):
             mark("cell_list")
             nsum = self._density_sums((xs, ys, zs), cell_start, box, n_cells)
             mark("density_pass")
-            n = nsum  # the pass's own array: made into n in place (numpy's calls cost more than their work at N = 2000)
-            n += self._self_value
-            n *= cw
             try:
-                energy = float(self.fluid.f_ex(n).sum())
-                fprime = cw * self.fluid.p_ex(n)
-                fprime /= n * n  # Cw df/dn, df/dn = P_ex/n^2
+                energy, fprime = self._eos_step(nsum, cw)
             except ValueError:
                 # A density outside the EoS's range (Sanchez-Lacombe at rho*):
                 # NaN, as the CustomGBForce's expression gives, so that both
@@ -211,6 +210,19 @@ class KernelDensityComputation(CellPairPass):
             forces = unsort_forces(forces, order)
             mark("reduce")
         return energy, forces
+
+    def _eos_step(self, nsum, cw):
+        """The energy [kJ/mol] and Cw df/dn per particle from the kernel sums: compiled for the
+        package's EoS (``eos_loop``), the Fluid's numpy methods for any other."""
+        if self._compiled_eos is not None:
+            return self._compiled_eos(nsum, self._self_value, cw)
+        n = nsum  # the pass's own array: made into n in place (numpy's calls cost more than their work at N = 2000)
+        n += self._self_value
+        n *= cw
+        energy = float(self.fluid.f_ex(n).sum())
+        fprime = cw * self.fluid.p_ex(n)
+        fprime /= n * n  # Cw df/dn, df/dn = P_ex/n^2
+        return energy, fprime
 
     def _density_sums(self, sorted_positions, cell_start, box, n_cells):
         """Pass 1: each particle's kernel sum without the self term, in cell order; keeps what pass 2 reads."""
@@ -257,7 +269,7 @@ def compile_kernels() -> None:
     """
     import openmm.unit as u
 
-    from ..eos import Helfand
+    from ..eos import Helfand, SanchezLacombe
 
     # Any fluid compiles the same kernels: this one is the Table 1 melt's (Nm = 32, kt_rm = 1),
     # written out so that a force does not import the scenes above it.
@@ -266,3 +278,7 @@ def compile_kernels() -> None:
     box = np.full(3, 6.0)
     positions = np.random.default_rng(1).uniform(0.0, 6.0, (200, 3))
     KernelDensityComputation(fluid, LUCY, 1.9).energy_and_forces(positions, box, 1.0)
+    # the other compiled EoS step (eos_loop), with the PDMS row's Sanchez-Lacombe parameters (scenes)
+    sanchez_lacombe = SanchezLacombe(temperature=476 * u.kelvin, pressure=302 * u.megapascal, density=1104 * u.kilogram / u.meter**3)
+    step = eos_step(Fluid(sanchez_lacombe, particle_mass=fluid.particle_mass, temperature=fluid.temperature))
+    step(np.full(4, 1.0), 0.1, 1.0)
