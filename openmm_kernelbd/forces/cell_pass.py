@@ -119,14 +119,18 @@ _PAIR_CAPACITY_FACTOR = 1.3
 PAIR_FASTMATH = {"contract", "reassoc"}
 
 
-def jit(parallel: bool = False, inline: str = "never", fastmath=False):
-    """``numba.njit`` with an on-disk cache where one can be written, without it where not."""
+def jit(parallel: bool = False, inline: str = "never", fastmath=False, error_model: str = "python"):
+    """``numba.njit`` with an on-disk cache where one can be written, without it where not.
+
+    ``error_model="numpy"`` divides as IEEE does (inf or NaN for a zero divisor) instead of
+    testing every divisor for zero, a branch that keeps a loop of divisions scalar."""
+    options = dict(parallel=parallel, inline=inline, fastmath=fastmath, error_model=error_model)
 
     def decorate(function):
         try:
-            return numba.njit(cache=True, parallel=parallel, inline=inline, fastmath=fastmath)(function)
+            return numba.njit(cache=True, **options)(function)
         except RuntimeError:  # numba finds no writable cache directory
-            return numba.njit(parallel=parallel, inline=inline, fastmath=fastmath)(function)
+            return numba.njit(**options)(function)
 
     return decorate
 

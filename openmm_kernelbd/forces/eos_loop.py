@@ -30,36 +30,44 @@ from ..fluid import Fluid
 from .cell_pass import jit
 
 
-@jit()
-def _helfand_step(nsum, self_value, cw, mass, rho_r, two_kappa_r, fprime):
+@jit(fastmath={"reassoc"})
+def _sum(values):
+    """The sum of ``values`` in whatever order SIMD takes (any order is within (N - 1) u sum |values|)."""
+    total = 0.0
+    for k in range(values.shape[0]):
+        total += values[k]
+    return total
+
+
+@jit(error_model="numpy")  # IEEE division, as numpy's: the loop then compiles to SIMD
+def _helfand_step(nsum, self_value, cw, mass, rho_r, two_kappa_r, fprime, energies):
     """Helfand: phi = (rho/rho_r - 1)^2 / (2 kappa_r rho), P_ex = ((rho/rho_r)^2 - 1) / (2 kappa_r),
-    in the order of operations of ``eos.Helfand``'s numpy. Returns (energy, True); fills ``fprime``."""
-    energy = 0.0
+    in the order of operations of ``eos.Helfand``'s numpy. Fills ``fprime`` and each
+    particle's f_ex into ``energies``; returns True (every density has a value)."""
     for k in range(nsum.shape[0]):
         n = (nsum[k] + self_value) * cw
         rho = mass * n
         reduced = rho / rho_r
-        energy += mass * ((reduced - 1.0) * (reduced - 1.0) / (two_kappa_r * rho))
+        energies[k] = mass * ((reduced - 1.0) * (reduced - 1.0) / (two_kappa_r * rho))
         fprime[k] = cw * ((reduced * reduced - 1.0) / two_kappa_r) / (n * n)
-    return energy, True
+    return True
 
 
-@jit()
-def _sanchez_lacombe_step(nsum, self_value, cw, mass, rho_star, reduced_t, p_star, p_over_rho_star, fprime):
+@jit(error_model="numpy")
+def _sanchez_lacombe_step(nsum, self_value, cw, mass, rho_star, reduced_t, p_star, p_over_rho_star, fprime, energies):
     """Sanchez-Lacombe, rt = rho/rho*: phi = (P*/rho*)(-rt + Tt (1/rt - 1) ln(1 - rt)),
     P_ex = P* (-rt^2 - Tt (ln(1 - rt) + rt)), in the order of operations of
-    ``eos.SanchezLacombe``'s numpy. Returns (nan, False) as soon as a density reaches rho*,
-    where the EoS has no value."""
-    energy = 0.0
+    ``eos.SanchezLacombe``'s numpy. Returns False if a density reaches rho*, where the
+    EoS has no value."""
+    valid = True
     for k in range(nsum.shape[0]):
         n = (nsum[k] + self_value) * cw
         rt = mass * n / rho_star
-        if not rt < 1.0:
-            return math.nan, False
+        valid &= rt < 1.0
         log = math.log1p(-rt)
-        energy += mass * (p_over_rho_star * (-rt + reduced_t * (1.0 / rt - 1.0) * log))
+        energies[k] = mass * (p_over_rho_star * (-rt + reduced_t * (1.0 / rt - 1.0) * log))
         fprime[k] = cw * (p_star * (-(rt * rt) - reduced_t * (log + rt))) / (n * n)
-    return energy, True
+    return valid
 
 
 def eos_step(fluid: Fluid):
@@ -80,10 +88,9 @@ def eos_step(fluid: Fluid):
         return None
 
     def step(nsum, self_value: float, cw: float):
-        fprime = np.empty_like(nsum)
-        energy, valid = kernel(nsum, self_value, cw, *constants, fprime)
-        if not valid:
+        fprime, energies = np.empty_like(nsum), np.empty_like(nsum)
+        if not kernel(nsum, self_value, cw, *constants, fprime, energies):
             raise ValueError(f"a density at or beyond the {type(eos).__name__} EoS's limit")
-        return energy, fprime
+        return _sum(energies), fprime
 
     return step
