@@ -19,7 +19,7 @@ import pytest
 from openmm_kernelbd import BrownianDynamics, KernelBDModel, StressReporter
 from openmm_kernelbd.density import periodic_pairs
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
-from openmm_kernelbd.forces.numba_mixed import MIN_CELLS, MixedPrecisionComputation
+from openmm_kernelbd.forces.numba_mixed import MIN_CELLS, PAD, MixedPrecisionComputation
 from openmm_kernelbd.kernels import PolynomialKernel
 from openmm_kernelbd.pressure import pressure_tensor
 from openmm_kernelbd.running.stress import read_stress
@@ -61,7 +61,7 @@ def bounds(model, positions, box, fprime, fprime_slope):
     edges = box / np.floor(2 * box / rc)
     cell = np.floor(np.mod(positions, box) / edges).astype(int)
     c_max = np.unique(cell, axis=0, return_counts=True)[1].max()
-    sums = 5 * 13 * c_max + 1 + 5 * c_max  # K + M
+    sums = 5 * 13 * c_max + 2 * (PAD - 1) + 1 + 5 * c_max  # K + M; K counts the padding's zeros in a particle's two loops
     dr = D + 2.5 * U * r
 
     def per_particle(values):

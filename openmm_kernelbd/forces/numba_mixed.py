@@ -16,7 +16,9 @@ row's cell first, then the 12 others. The half-stencil partners of every
 particle of cell x are then the slots of x cells x-2 .. x+2, about 250 of them
 at Nc = 128: one contiguous loop per particle, or two next to the periodic x
 boundary, where the particle meets the cells at the row's other end with its x
-shifted by a box length (no ghost cells are copied). A key per slot masks the
+shifted by a box length (no ghost cells are copied). Each loop is padded to a
+multiple of ``PAD`` candidates with slots out of reach, so that it has no
+remainder loop. A key per slot masks the
 pairs the own row would count twice: the particle's index within the row for
 own-row slots (counted when above the visiting particle's), +inf for the
 other rows; through the boundary on the left the visiting key is above every
@@ -73,6 +75,14 @@ LEFT_KEY = np.float32(1.0e30)
 #: bytes): arrays the pair loops read at the same index then never share a 4 KiB offset,
 #: at which the CPU's check of loads against earlier stores stalls (4K aliasing).
 STAGGER = 272
+#: Each loop of a particle runs over a multiple of PAD candidates, the 16 floats of the main
+#: loop LLVM makes of it (8 lanes, unrolled twice). The remainder loops, entered with a trip
+#: count that changes from one particle to the next, cost more than the extra candidates
+#: (docs/benchmarks/mixed_pass/README.md, session 15). The extra candidates add zeros: the
+#: slots that follow a run lie in x blocks at least two cell edges (>= rc) beyond the
+#: particle's cell, and the PAD slots after each gathered row have the key -BIG, which
+#: masks them for every visiting key, and finite coordinates (pass 2 multiplies them by 0).
+PAD = 16
 
 
 def row_table(n_cells) -> np.ndarray:
@@ -101,7 +111,7 @@ def _staggered(rows, length):
 
 @jit()
 def _slot_counts(cell_start, table, nx, chunk_rows):
-    """Per chunk, the slots its rows gather, and the most slots of one row.
+    """Per chunk, the slots its rows gather, each row followed by PAD slots, and the most of one row.
 
     An x-row's cells are consecutive in cell order, so each of the 13 rows a row gathers
     counts with two lookups.
@@ -115,8 +125,8 @@ def _slot_counts(cell_start, table, nx, chunk_rows):
             for k in range(table.shape[1]):
                 first_cell = table[row, k, 0]
                 row_slots += cell_start[first_cell + nx] - cell_start[first_cell]
-            most = max(most, row_slots)
-            slots[c] += row_slots
+            most = max(most, row_slots + PAD)
+            slots[c] += row_slots + PAD
     return slots, most
 
 
@@ -236,29 +246,35 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
         slot_start = block_start[row]
         m = _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
         row_offset[row] = offset
-        offset += m
-        gw[:m] = zero
+        offset += m + PAD
+        gw[: m + PAD] = zero
+        gx[m : m + PAD] = zero  # the PAD slots after the row: masked, finite
+        gy[m : m + PAD] = zero
+        gz[m : m + PAD] = zero
+        key[m : m + PAD] = -BIG
         for cx in range(nx):
             own = slot_start[cx]
             cell = table[row, 0, 0] + cx
             lo, hi, wlo, whi, side = _candidates(cx, nx, slot_start)
             k, wk = hi - lo, whi - wlo
+            kp, wkp = (k + PAD - 1) // PAD * PAD, (wk + PAD - 1) // PAD * PAD  # runs padded with slots out of reach
+            hi, whi = lo + kp, wlo + wkp
             # the cell's particles share their candidates: the slices are made once
             px, py, pz, pk, pw = gx[lo:hi], gy[lo:hi], gz[lo:hi], key[lo:hi], gw[lo:hi]
             qx, qy, qz, qk, qw = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], key[wlo:whi], gw[wlo:whi]
             wrapped_key = LEFT_KEY if side < 0 else -BIG  # left: not the own row's slots; right: all
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
-                if count + k + wk > capacity:
-                    count += k + wk
+                if count + kp + wkp > capacity:
+                    count += kp + wkp
                     continue
-                ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + k], cutoff2, w_coefficients, g_coefficients)
-                count += k
+                ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + kp], cutoff2, w_coefficients, g_coefficients)
+                count += kp
                 if wk:
                     # x shifted in double from the sorted coordinate, then rounded once
                     xi = np.float32(xs[gj[s]] - side * box[0])
-                    ni += _density_pairs(xi, gy[s], gz[s], wrapped_key, qx, qy, qz, qk, qw, cg[count : count + wk], cutoff2, w_coefficients, g_coefficients)
-                    count += wk
+                    ni += _density_pairs(xi, gy[s], gz[s], wrapped_key, qx, qy, qz, qk, qw, cg[count : count + wkp], cutoff2, w_coefficients, g_coefficients)
+                    count += wkp
                 gw[s] += ni
         for t in range(m):
             buffer[gj[t]] += np.float64(gw[t])
@@ -332,7 +348,7 @@ def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, ga
     for row in range(chunk_rows[c], chunk_rows[c + 1]):
         slot_start = block_start[row]
         offset, m = row_offset[row], block_start[row, nx]
-        gx, gy, gz = gathered[0, c, offset : offset + m], gathered[1, c, offset : offset + m], gathered[2, c, offset : offset + m]
+        gx, gy, gz = gathered[0, c, offset : offset + m + PAD], gathered[1, c, offset : offset + m + PAD], gathered[2, c, offset : offset + m + PAD]
         gj = gathered[3, c, offset : offset + m].view(np.int32)
         # Rows 4-7 held pass 1's keys and sums: now f' and the slots' forces.
         gf, ax, ay, az = gathered[4, c, offset:], gathered[5, c, offset:], gathered[6, c, offset:], gathered[7, c, offset:]
@@ -345,7 +361,8 @@ def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, ga
             own = slot_start[cx]
             cell = table[row, 0, 0] + cx
             lo, hi, wlo, whi, side = _candidates(cx, nx, slot_start)
-            k, wk = hi - lo, whi - wlo
+            k, wk = (hi - lo + PAD - 1) // PAD * PAD, (whi - wlo + PAD - 1) // PAD * PAD  # as pass 1's: its cache is 0 there
+            hi, whi = lo + k, wlo + wk
             qx, qy, qz, qf, bx, by, bz = gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], ax[lo:hi], ay[lo:hi], az[lo:hi]
             rx, ry, rz, rf, cx_, cy_, cz_ = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], gf[wlo:whi], ax[wlo:whi], ay[wlo:whi], az[wlo:whi]
             shift = -side * lx
