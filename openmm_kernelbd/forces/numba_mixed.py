@@ -141,17 +141,13 @@ def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj
     origin = min(first, xs.shape[0] - 1)  # any particle will do as the origin (the row may be empty)
     y0, z0 = ys[origin], zs[origin]
     rows = table.shape[1]
-    shift_y = np.empty(rows)
-    shift_z = np.empty(rows)
-    for k in range(rows):
-        shift_y[k] = ly * table[row, k, 1] - y0
-        shift_z[k] = lz * table[row, k, 2] - z0
     m = 0
     for cx in range(nx):
         slot_start[cx] = m
         for k in range(rows):
             cell = table[row, k, 0] + cx
-            sy, sz = shift_y[k], shift_z[k]
+            # the row's periodic image and origin: computed here, not in arrays made per row
+            sy, sz = ly * table[row, k, 1] - y0, lz * table[row, k, 2] - z0
             # A cell holds about 4 particles: indexed copies, on unsigned indices (numba
             # then skips its negative-index wraparound), measured faster than slices.
             slot = np.uint64(m)
