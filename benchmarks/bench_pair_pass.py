@@ -169,7 +169,7 @@ def markdown(rows, command, machine, phase_clock="cpu") -> str:
         " of each size is in the table (above the core count means the timings shared the cores).",
         "",
         "Scene: Table 1 HDPE melt (Nm = 32, kt_rm = 1), uniform random positions at the reference density;"
-        " one `energy_and_forces` call (cell list rebuilt, both passes, numpy EoS, forces back in particle order)."
+        " one `energy_and_forces` call (cell list rebuilt, both passes, the EoS step, forces back in particle order)."
         " CPU time per call (`time.process_time`), the variants called alternately; pairs counted by a k-d tree."
         + (" The phase columns are wall-clock medians (`profile` with `time.perf_counter`), so on several threads"
            " the serial phases' share of the call shows." if phase_clock == "wall" else

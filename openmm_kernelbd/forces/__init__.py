@@ -10,8 +10,8 @@ numba        compiled cell-list passes in an              every platform, but
              ``openmm.PythonForce`` (``numba_eos.py``)    runs on the host
 numba-mixed  the same in mixed precision: float32 pairs,  as numba
              float64 sums (``numba_mixed.py``,
-             docs/precision.md), 1.9-2.0x faster
-             (docs/benchmarks/mixed_pass/)
+             docs/precision.md), 2.3-2.7x faster
+             (docs/benchmarks/mixed_pass/, session 15)
 ===========  ===========================================  ==================
 
 The opt-in terms live beside them, one module each, every one a

@@ -1,7 +1,7 @@
 """The kernel-density EoS force in mixed precision: float32 pairs on 8 SIMD lanes, float64 sums.
 
 The same model and the same two passes as ``numba_eos.py`` (whose class this
-one extends: reading the State, the numpy EoS between the passes, the
+one extends: reading the State, the EoS step between the passes, the
 reporters' hooks), with each pair's arithmetic in float32 so that LLVM
 compiles the pair loops to 8-float AVX2 code, and a layout that gives those
 loops long, contiguous runs of partners. docs/precision.md derives the error
