@@ -185,7 +185,8 @@ def _fill(seed, step, out, width, inside, height, r):
             elif height[layer] + np.float64(np.int64(extra >> np.uint64(11))) * _UNIT * (height[layer + 1] - height[layer]) < math.exp(-0.5 * z * z):
                 break  # under the density in the wedge
             # rejected: draw again from the start
-        out[n] = -z if (word >> np.uint64(8)) & np.uint64(1) else z
+        # the sign by a multiply by +-1 (exact), not a branch that a random bit mispredicts half the time
+        out[n] = z * (1.0 - 2.0 * np.float64(np.int64((word >> np.uint64(8)) & np.uint64(1))))
 
 
 def keyed_normals(seed: int, step: int, out: np.ndarray) -> np.ndarray:
@@ -196,6 +197,10 @@ def keyed_normals(seed: int, step: int, out: np.ndarray) -> np.ndarray:
     for name, value in (("seed", seed), ("step", step)):
         if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value < 2**64):
             raise ValueError(f"{name} must be an int in [0, 2^64), got {value!r}")
-    with np.errstate(over="ignore"):  # without numba, numpy's uint64 scalars wrap as the generator means them to
-        _fill(np.uint64(seed), np.uint64(step), out.reshape(out.size), _WIDTH, _INSIDE, _HEIGHT, _R)
+    arguments = (np.uint64(seed), np.uint64(step), out.reshape(out.size), _WIDTH, _INSIDE, _HEIGHT, _R)
+    if numba is None:
+        with np.errstate(over="ignore"):  # numpy's uint64 scalars wrap as the generator means them to
+            _fill(*arguments)
+    else:  # compiled integers wrap: no errstate, whose set-up costs microseconds every step
+        _fill(*arguments)
     return out
