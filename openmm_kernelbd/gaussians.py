@@ -21,8 +21,8 @@ How (docs/theory.md section 6.1):
   words of the same stream. The table is built here from its two defining conditions
   (``ziggurat_table``) and checked against the paper's r in tests/test_gaussians.py.
 
-numpy's ``Generator.standard_normal`` on a PCG64 stream advanced to the step costs 1.7-2x
-as much per number on this package's test machine (docs/benchmarks/lm_tax/).
+numpy's ``Generator.standard_normal`` on a PCG64 stream advanced to the step costs about 3x
+as much per number on this package's test machine (docs/benchmarks/lm_tax/session15/).
 """
 
 from __future__ import annotations
