@@ -8,13 +8,15 @@ density and evaluates the EoS there (docs/theory.md eqs 2.5, 3.1)::
     f'_k = Cw P_ex(m n_k) / n_k^2          (Cw df_ex/dn)
 
 In numpy, with the EoS's own methods, that takes about a dozen array
-operations, each a pass over N values with its own temporary
-(docs/benchmarks/mixed_pass/fixed_costs/ times both forms). For the package's
-two equations of state the same arithmetic runs here in one loop; ``tests/test_eos_loop.py`` checks it against the EoS's numpy
-methods at the rounding that the different order of operations allows. Any
-other ``EquationOfState`` (a user's subclass included: it may override a
-method) has no loop here, and ``eos_step`` returns None: the caller then uses
-the numpy methods, so every EoS still works.
+operations, each a pass over N values with its own temporary: 33 us at
+N = 2000 against 7 us for the loop (docs/benchmarks/mixed_pass/fixed_costs/
+eos_loop/). For the package's two equations of state the same arithmetic runs
+here in one loop, in the numpy methods' order of operations, so that f' is the
+same to the bit where the functions are (tests/test_eos_loop.py); only the
+energy is summed in another order. Any other ``EquationOfState`` (a user's
+subclass included: it may override a method) has no loop here, and
+``eos_step`` returns None: the caller then uses the numpy methods, so every EoS
+still works.
 
 Units: number density nm^-3, energies kJ/mol, f' kJ/mol nm^3.
 """
