@@ -39,8 +39,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pair_pass import scene  # noqa: E402
 
 REPOSITORY = Path(__file__).resolve().parents[1]
-W32 = tuple(np.float32(v) for v in (1.0, -6.0, 8.0, -3.0))  # Lucy's w: w_0, then w_2, w_3, w_4 (no linear term)
-G32 = tuple(np.float32(v) for v in (-12.0, 24.0, -12.0))
 
 
 @numba.njit(fastmath=PAIR_FASTMATH)
@@ -48,7 +46,7 @@ def _density_loop(reps, px, py, pz, pk, pw, out):
     total = np.float32(0.0)
     half = np.float32(0.5)
     for _ in range(reps):
-        total += numba_mixed._density_pairs(half, half, half, np.float32(-1.0), px, py, pz, pk, pw, out, np.float32(0.3), W32, G32)
+        total += numba_mixed._density_pairs(half, half, half, np.float32(-1.0), px, py, pz, pk, pw, out)
     return total
 
 
@@ -81,13 +79,13 @@ def _sqrt64(values, reps):
 
 
 @numba.njit
-def _gather_all(xs, ys, zs, box, nx, cell_start, table, most):
+def _gather_all(xs, ys, zs, box, inverse_rc, nx, cell_start, table, most):
     gx, gy, gz = np.empty(most, np.float32), np.empty(most, np.float32), np.empty(most, np.float32)
     key, gj = np.empty(most, np.float32), np.empty(most, np.int32)
     slot_start = np.empty(nx + 1, np.int64)
     slots = 0
     for row in range(table.shape[0]):
-        slots += numba_mixed._gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
+        slots += numba_mixed._gather_row(row, xs, ys, zs, box, inverse_rc, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
     return slots
 
 
@@ -132,8 +130,9 @@ def gathers(sizes, repeats):
         table, nx, chunk_rows = computation._setup(n_cells)[:3]
         xs, ys, zs, order, cell_start = sort_into_cells(np.ascontiguousarray(positions), box, n_cells)
         most = numba_mixed._slot_counts(cell_start, table, nx, chunk_rows)[1]
-        slots = _gather_all(xs, ys, zs, box, nx, cell_start, table, most)
-        seconds = best(lambda: _gather_all(xs, ys, zs, box, nx, cell_start, table, most), repeats)
+        inverse_rc = computation._inverse_rc
+        slots = _gather_all(xs, ys, zs, box, inverse_rc, nx, cell_start, table, most)
+        seconds = best(lambda: _gather_all(xs, ys, zs, box, inverse_rc, nx, cell_start, table, most), repeats)
         rows.append((n_particles, tuple(int(v) for v in n_cells), slots / n_particles, 1e9 * seconds / slots))
     return rows
 
@@ -146,11 +145,11 @@ def parallel_region(sizes, repeats):
         computation = MixedPrecisionComputation(model.fluid, model.kernel, model.rc, threads=1)
         computation.energy_and_forces(positions, box, model.cw)  # sizes the buffers
         n_cells = computation._cells(box)
-        table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = computation._setup(n_cells)
+        table, nx, chunk_rows, block_start, row_offset = computation._setup(n_cells)
         xs, ys, zs, order, cell_start = sort_into_cells(np.ascontiguousarray(positions), box, n_cells)
         nsum = np.empty((len(chunk_rows) - 1, n_particles))
         needed = np.zeros(len(chunk_rows) - 1, dtype=np.int64)
-        arguments = (xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum,
+        arguments = (xs, ys, zs, box, computation._inverse_rc, nx, cell_start, table, chunk_rows, nsum,
                      computation._cache32, computation._gathered, block_start, row_offset, needed)  # fmt: skip
         numba_mixed._density_pass(*arguments)
         numba_mixed._density_chunk(0, *arguments)

@@ -143,7 +143,7 @@ def test_the_result_does_not_depend_on_the_thread_count():
     np.testing.assert_array_equal(one.last_virial, two.last_virial)
 
 
-def test_nan_positions_give_nan_and_a_kernel_with_a_1_over_r_slope_is_refused():
+def test_nan_positions_give_nan_and_a_kernel_other_than_lucys_is_refused():
     model = melt()
     positions, box = configuration(model, (6, 6, 6), 8)
     positions[3, 1] = math.nan
@@ -152,6 +152,10 @@ def test_nan_positions_give_nan_and_a_kernel_with_a_1_over_r_slope_is_refused():
     cone = PolynomialKernel("cone", (1.0, -1.0))  # w linear in r: w'/r has a 1/r term
     with pytest.raises(ValueError, match="'cone'.*'numba' backend"):
         MixedPrecisionComputation(model.fluid, cone, model.rc)
+    # a smooth kernel without a linear term: the backend still computes Lucy's alone (its coefficients are compiled in)
+    quartic = PolynomialKernel("quartic", (1.0, 0.0, -2.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match="'quartic'.*not Lucy's.*'numba' backend"):
+        MixedPrecisionComputation(model.fluid, quartic, model.rc)
 
 
 def test_the_backend_in_an_openmm_system_on_the_reference_platform():

@@ -25,18 +25,24 @@ other rows; through the boundary on the left the visiting key is above every
 own-row slot (those pairs are counted from the row's other end), on the right
 below all of them.
 
-Precision. The gathered coordinates are float32: x as in the box (so its
-rounding grows with the box edge; a shifted x is shifted in double, then
-rounded), y and z relative to one particle of the row. Distances, r, w(r) and w'(r)/r are float32; a particle's sum over one
-loop and a slot's sum over one row's visits are float32; each particle's
-kernel sum and force are float64 from there on, and so is the virial (each
-row's sum over its slots of u (x) F, which equals the sum over its pairs of
-d (x) F, plus the box shift times the force of the pairs met through the x
-boundary). Pass 1 caches w'/r for every candidate (zero where masked) in the
-order pass 2 visits them, and the gathered rows, which pass 2 reads back.
+Units and precision. The pair loops work in units of rc, on Lucy's reduced
+polynomials p(x) and q(x) = p'(x)/x, whose integer coefficients are exact in
+float32 and compiled in (``P_COEFFICIENTS``); the scales A/rc^3 (the kernel
+sums) and A/rc^4 (multiplying each slot's f', so that pass 2's forces come out
+in kJ/mol/nm) and rc (the virial) are applied in double. The gathered
+coordinates are float32, each multiplied by 1/rc in double and rounded once: x
+as in the box (so its rounding grows with the box edge; a shifted x is shifted
+in double, then rounded), y and z relative to one particle of the row.
+Distances, x, p and q are float32; a particle's sum over one loop and a slot's
+sum over one row's visits are float32; each particle's kernel sum and force
+are float64 from there on, and so is the virial (each row's sum over its slots
+of u (x) F, which equals the sum over its pairs of d (x) F, plus the box shift
+times the force of the pairs met through the x boundary). Pass 1 caches q for
+every candidate (zero where masked) in the order pass 2 visits them, and the
+gathered rows, which pass 2 reads back.
 
-It needs a kernel whose w'(r)/r is a polynomial (Lucy's: no 1/r term) and,
-for the layout, at least 5 cells per axis (box edges of at least 2.5 rc).
+It computes Lucy's kernel only (any other runs on the 'numba' backend) and,
+for the layout, needs at least 5 cells per axis (box edges of at least 2.5 rc).
 A smaller box is computed by the double-precision pass of ``numba_eos``
 instead, call by call (a barostat may shrink the box across the limit); the
 result is then exact to double precision, inside this backend's bound.
@@ -55,7 +61,7 @@ import numpy as np
 import openmm
 
 from ..fluid import Fluid
-from ..kernels import PolynomialKernel
+from ..kernels import LUCY, PolynomialKernel
 from . import live
 from .cell_pass import PAIR_FASTMATH, jit, run_chunks, sum_chunks
 from .customgb import CW
@@ -65,6 +71,16 @@ from .numba_eos import KernelDensityComputation
 REACH = 2
 #: The fewest cells per axis the x-row layout works with: 2 REACH + 1 distinct cells.
 MIN_CELLS = 2 * REACH + 1
+#: Lucy's kernel in the reduced distance x = r/rc, the only kernel this backend computes:
+#: w(r) = (A/rc^3) p(x), p = 1 - 6x^2 + 8x^3 - 3x^4, and w'(r)/r = (A/rc^5) q(x), q = p'(x)/x =
+#: -12 + 24x - 12x^2 (kernels.LUCY). The pair loops work in units of rc, with these exact float32
+#: coefficients and the cutoff x^2 < 1 compiled in. Against w's and w'/r's coefficients in nm,
+#: rounded to float32 and passed at run time, that made the results closer to double precision
+#: and the call no slower (docs/benchmarks/mixed_pass/README.md, session 15).
+#: p without its zero linear term: p_0, then p_2, p_3, p_4 (``_density_pairs``).
+P_COEFFICIENTS = tuple(np.float32(c) for k, c in enumerate(LUCY.coefficients) if k != 1)
+Q_COEFFICIENTS = tuple(np.float32(k * c) for k, c in enumerate(LUCY.coefficients) if k >= 2)
+ONE = np.float32(1.0)
 #: The key of every slot outside the own row: above every visiting particle's key.
 BIG = np.float32(3.0e38)
 #: A visiting particle's key for the partners it meets through the x boundary on the left
@@ -131,10 +147,11 @@ def _slot_counts(cell_start, table, nx, chunk_rows):
 
 
 @jit()
-def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start):
+def _gather_row(row, xs, ys, zs, box, inverse_rc, nx, cell_start, table, gx, gy, gz, key, gj, slot_start):
     """Gather x-row ``row``'s 13 rows of cells (module docstring); returns the slot count.
 
-    ``slot_start[x]`` is the first slot of x block x (the 13 cells at x).
+    ``slot_start[x]`` is the first slot of x block x (the 13 cells at x). Coordinates in units
+    of rc (``inverse_rc`` = 1/rc), multiplied in double and rounded once.
     """
     ly, lz = box[1], box[2]
     first = cell_start[table[row, 0, 0]]  # the row's first particle: the keys count from it
@@ -152,9 +169,9 @@ def _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj
             # then skips its negative-index wraparound), measured faster than slices.
             slot = np.uint64(m)
             for j in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
-                gx[slot] = np.float32(xs[j])
-                gy[slot] = np.float32(ys[j] + sy)
-                gz[slot] = np.float32(zs[j] + sz)
+                gx[slot] = np.float32(xs[j] * inverse_rc)
+                gy[slot] = np.float32((ys[j] + sy) * inverse_rc)
+                gz[slot] = np.float32((zs[j] + sz) * inverse_rc)
                 gj[slot] = np.int32(j)
                 slot += np.uint64(1)
             m = np.int64(slot)
@@ -195,13 +212,12 @@ def _horner(coefficients, r):
 
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
-def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficients, g_coefficients):
-    """w summed over one particle's candidates (returned) and added to each; w'/r into ``out``.
+def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out):
+    """p summed over one particle's candidates (returned) and added to each; q into ``out``.
 
-    Both are zero beyond rc and where the key masks the pair. ``w_coefficients`` are w's
-    constant term, then those of r^2, r^3, ...: w has no linear term (the class checks), so
-    w = w_0 + r^2 (w_2 + w_3 r + ...) reuses r^2 and takes one multiply-add less than
-    Horner's scheme over all of them.
+    Reduced units (``P_COEFFICIENTS``). Both are zero beyond x = 1 and where the key masks the
+    pair. p has no linear term, so p = p_0 + x^2 (p_2 + p_3 x + p_4 x^2) reuses x^2 and takes
+    one multiply-add less than Horner's scheme over all of them.
     """
     zero = np.float32(0.0)
     ni = zero
@@ -209,12 +225,12 @@ def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficie
         dx = xi - px[t]
         dy = yi - py[t]
         dz = zi - pz[t]
-        r2 = dx * dx + dy * dy + dz * dz
-        r = np.sqrt(r2)
-        counted = (r2 < cutoff2) & (pk[t] > ki)
-        w = w_coefficients[0] + r2 * _horner(w_coefficients[1:], r)
+        x2 = dx * dx + dy * dy + dz * dz
+        x = np.sqrt(x2)
+        counted = (x2 < ONE) & (pk[t] > ki)
+        w = P_COEFFICIENTS[0] + x2 * (P_COEFFICIENTS[1] + x * (P_COEFFICIENTS[2] + x * P_COEFFICIENTS[3]))
         w = w if counted else zero
-        g = _horner(g_coefficients, r)
+        g = Q_COEFFICIENTS[0] + x * (Q_COEFFICIENTS[1] + x * Q_COEFFICIENTS[2])
         out[t] = g if counted else zero
         ni += w
         pw[t] += w
@@ -222,8 +238,9 @@ def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out, cutoff2, w_coefficie
 
 
 @jit(fastmath=PAIR_FASTMATH)
-def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed):
-    """Pass 1 for the rows of chunk c: ``nsum[c]`` (float64, cell order), the w'/r cache and the gathered rows.
+def _density_chunk(c, xs, ys, zs, box, inverse_rc, nx, cell_start, table, chunk_rows, nsum, cache, gathered, block_start, row_offset, needed):
+    """Pass 1 for the rows of chunk c: ``nsum[c]`` (float64, cell order, p summed: w without A/rc^3),
+    the cache of q (w'/r without A/rc^5) and the gathered rows.
 
     ``needed[c]`` is the cache entries the chunk wanted. Past the cache's capacity it stops
     computing pairs and only counts them: the caller then grows the cache and runs it again.
@@ -240,7 +257,7 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
         gj = gathered[3, c, offset:].view(np.int32)
         key, gw = gathered[4, c, offset:], gathered[5, c, offset:]
         slot_start = block_start[row]
-        m = _gather_row(row, xs, ys, zs, box, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
+        m = _gather_row(row, xs, ys, zs, box, inverse_rc, nx, cell_start, table, gx, gy, gz, key, gj, slot_start)
         row_offset[row] = offset
         offset += m + PAD
         gw[: m + PAD] = zero
@@ -264,12 +281,12 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
                 if count + kp + wkp > capacity:
                     count += kp + wkp
                     continue
-                ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + kp], cutoff2, w_coefficients, g_coefficients)
+                ni = _density_pairs(gx[s], gy[s], gz[s], key[s], px, py, pz, pk, pw, cg[count : count + kp])
                 count += kp
                 if wk:
                     # x shifted in double from the sorted coordinate, then rounded once
-                    xi = np.float32(xs[gj[s]] - side * box[0])
-                    ni += _density_pairs(xi, gy[s], gz[s], wrapped_key, qx, qy, qz, qk, qw, cg[count : count + wkp], cutoff2, w_coefficients, g_coefficients)
+                    xi = np.float32((xs[gj[s]] - side * box[0]) * inverse_rc)
+                    ni += _density_pairs(xi, gy[s], gz[s], wrapped_key, qx, qy, qz, qk, qw, cg[count : count + wkp])
                     count += wkp
                 gw[s] += ni
         for t in range(m):
@@ -278,9 +295,9 @@ def _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff
 
 
 @jit(parallel=True)
-def _density_pass(xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed):
+def _density_pass(xs, ys, zs, box, inverse_rc, nx, cell_start, table, chunk_rows, nsum, cache, gathered, block_start, row_offset, needed):
     for c in numba.prange(chunk_rows.shape[0] - 1):
-        _density_chunk(c, xs, ys, zs, box, nx, cell_start, table, chunk_rows, cutoff2, w_coefficients, g_coefficients, nsum, cache, gathered, block_start, row_offset, needed)
+        _density_chunk(c, xs, ys, zs, box, inverse_rc, nx, cell_start, table, chunk_rows, nsum, cache, gathered, block_start, row_offset, needed)
 
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
@@ -333,8 +350,13 @@ def _slot_forces(buffer, gj, gx, gy, gz, ax, ay, az, m):
 
 
 @jit(fastmath=PAIR_FASTMATH)
-def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
-    """Pass 2 for the rows of chunk c: ``forces[c]`` (float64, cell order) and the chunk's virial."""
+def _force_chunk(c, xs, lx, inverse_rc, force_scale, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+    """Pass 2 for the rows of chunk c: ``forces[c]`` (float64, cell order, kJ/mol/nm) and the chunk's
+    virial in units of rc (its pairs' d in reduced units).
+
+    Each slot's f' is multiplied by ``force_scale`` = A/rc^4 (in double, then rounded), so that
+    -(f'_i + f'_j) q(x) d/rc, the pair's force in reduced units, is the force in kJ/mol/nm.
+    """
     buffer = forces[c]
     buffer[:, :] = 0.0
     cg = cache[c]
@@ -349,7 +371,7 @@ def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, ga
         # Rows 4-7 held pass 1's keys and sums: now f' and the slots' forces.
         gf, ax, ay, az = gathered[4, c, offset:], gathered[5, c, offset:], gathered[6, c, offset:], gathered[7, c, offset:]
         for t in range(m):
-            gf[t] = np.float32(fprime[gj[t]])
+            gf[t] = np.float32(fprime[gj[t]] * force_scale)
         ax[:m] = zero
         ay[:m] = zero
         az[:m] = zero
@@ -361,20 +383,20 @@ def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, ga
             hi, whi = lo + k, wlo + wk
             qx, qy, qz, qf, bx, by, bz = gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], ax[lo:hi], ay[lo:hi], az[lo:hi]
             rx, ry, rz, rf, cx_, cy_, cz_ = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], gf[wlo:whi], ax[wlo:whi], ay[wlo:whi], az[wlo:whi]
-            shift = -side * lx
+            shift = -side * lx  # nm; in the virial's units of rc below
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
                 fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], qx, qy, qz, qf, cg[count : count + k], bx, by, bz)
                 count += k
                 if wk:
-                    xi = np.float32(xs[gj[s]] + shift)
+                    xi = np.float32((xs[gj[s]] + shift) * inverse_rc)
                     hx, hy, hz = _force_pairs(xi, gy[s], gz[s], gf[s], rx, ry, rz, rf, cg[count : count + wk], cx_, cy_, cz_)
                     count += wk
                     fx, fy, fz = fx + hx, fy + hy, fz + hz
                     # these pairs' d is (u_i + shift) - u_j: the slots' sum below misses shift (x) F
-                    wxx += shift * np.float64(hx)
-                    wxy += shift * np.float64(hy)
-                    wxz += shift * np.float64(hz)
+                    wxx += shift * inverse_rc * np.float64(hx)
+                    wxy += shift * inverse_rc * np.float64(hy)
+                    wxz += shift * inverse_rc * np.float64(hz)
                 ax[s] += fx
                 ay[s] += fy
                 az[s] += fz
@@ -386,17 +408,9 @@ def _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, ga
 
 
 @jit(parallel=True)
-def _force_pass(xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
+def _force_pass(xs, lx, inverse_rc, force_scale, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials):
     for c in numba.prange(chunk_rows.shape[0] - 1):
-        _force_chunk(c, xs, lx, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
-
-
-def _without_the_linear_term(w_poly) -> tuple:
-    """w's coefficients in powers of r, (w_0, 0, w_2, ...), as ``_density_pairs`` takes them:
-    (w_0, w_2, w_3, ...) in float32, with a 0 for r^2 where w has no term above r^0 (docs/precision.md,
-    step 4). The class refuses a kernel with a linear term."""
-    higher = tuple(w_poly[2:]) or (0.0,)
-    return tuple(np.float32(v) for v in (w_poly[0], *higher))
+        _force_chunk(c, xs, lx, inverse_rc, force_scale, nx, cell_start, table, chunk_rows, fprime, cache, gathered, block_start, row_offset, forces, virials)
 
 
 class MixedPrecisionComputation(KernelDensityComputation):
@@ -404,17 +418,19 @@ class MixedPrecisionComputation(KernelDensityComputation):
 
     Same arguments, same outputs (energy [kJ/mol], forces [kJ/mol/nm] in the
     caller's particle order, ``last_virial``), within the bound of docs/precision.md
-    of the double-precision computation. ``kernel`` must have w'(r)/r a
-    polynomial (no linear term in w), as Lucy's has.
+    of the double-precision computation. ``kernel`` must be Lucy's (``P_COEFFICIENTS``).
     """
 
     def __init__(self, fluid: Fluid, kernel: PolynomialKernel, cutoff: float, threads: int | None = None):
         super().__init__(fluid, kernel, cutoff, threads)
-        if self._g_inverse != 0.0:
+        if tuple(kernel.coefficients) != tuple(LUCY.coefficients):
             raise ValueError(
-                f"the mixed-precision backend needs a kernel whose w'(r)/r is a polynomial (no term linear in r); "
-                f"{kernel.name!r} has one: use the 'numba' backend"
+                f"the mixed-precision backend computes Lucy's kernel, its coefficients compiled in; "
+                f"{kernel.name!r} (coefficients {tuple(kernel.coefficients)}) is not Lucy's: use the 'numba' backend"
             )
+        rc = self.cutoff
+        # the reduced units' scales (module docstring): w = (A/rc^3) p, and A/rc^4 multiplies f'
+        self._inverse_rc, self._w_scale, self._force_scale = 1.0 / rc, kernel.normalization / rc**3, kernel.normalization / rc**4
         self._row_grid = None
         self._row_cells = None
         self._gathered = None  # the gathered rows, sized on the first call (_density_sums)
@@ -429,8 +445,6 @@ class MixedPrecisionComputation(KernelDensityComputation):
             self._rows = (
                 table, nx, np.linspace(0, rows, chunks + 1).round().astype(np.int64),
                 np.empty((rows, nx + 1), dtype=np.int64), np.empty(rows, dtype=np.int64),
-                _without_the_linear_term(self._w_poly), tuple(np.float32(v) for v in self._g_poly),
-                np.float32(self.cutoff**2),
             )  # fmt: skip
         return self._rows
 
@@ -438,7 +452,7 @@ class MixedPrecisionComputation(KernelDensityComputation):
         self._row_cells = None
         if min(n_cells) < MIN_CELLS:  # too few cells for the rows: the double-precision passes (module docstring)
             return super()._density_sums(sorted_positions, cell_start, box, n_cells)
-        table, nx, chunk_rows, block_start, row_offset, w32, g32, cutoff2 = self._setup(n_cells)
+        table, nx, chunk_rows, block_start, row_offset = self._setup(n_cells)
         chunks = self._n_chunks
         slots, most = _slot_counts(cell_start, table, nx, chunk_rows)
         if self._gathered is None or self._gathered.shape[2] < slots.max() + most:
@@ -452,22 +466,24 @@ class MixedPrecisionComputation(KernelDensityComputation):
         nsum = np.empty((chunks, len(sorted_positions[0])))
         needed = np.zeros(chunks, dtype=np.int64)
         while True:
-            run_chunks(_density_pass, _density_chunk, chunks, *sorted_positions, box, nx, cell_start, table, chunk_rows, cutoff2, w32, g32, nsum, self._cache32, self._gathered, block_start, row_offset, needed)
+            run_chunks(_density_pass, _density_chunk, chunks, *sorted_positions, box, self._inverse_rc, nx, cell_start, table, chunk_rows, nsum, self._cache32, self._gathered, block_start, row_offset, needed)
             if needed.max() <= self._cache32.shape[1]:
                 break
             self._cache32 = np.empty((chunks, int(1.2 * needed.max()) + 64), dtype=np.float32)
         self._row_cells = (cell_start, sorted_positions[0], float(box[0]))  # what pass 2 reads with the gathered rows
-        return sum_chunks(nsum)  # fixed order over chunks
+        total = sum_chunks(nsum)  # fixed order over chunks
+        total *= self._w_scale  # p summed, in units of A/rc^3
+        return total
 
     def _sorted_forces(self, fprime):
         if self._row_cells is None:
             return super()._sorted_forces(fprime)
-        table, nx, chunk_rows, block_start, row_offset = self._rows[:5]
+        table, nx, chunk_rows, block_start, row_offset = self._rows
         forces = np.empty((self._n_chunks, len(fprime), 3))
         virials = np.empty((self._n_chunks, 3, 3))
         cell_start, xs, lx = self._row_cells
-        run_chunks(_force_pass, _force_chunk, self._n_chunks, xs, lx, nx, cell_start, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
-        return forces, virials.sum(axis=0)
+        run_chunks(_force_pass, _force_chunk, self._n_chunks, xs, lx, self._inverse_rc, self._force_scale, nx, cell_start, table, chunk_rows, fprime, self._cache32, self._gathered, block_start, row_offset, forces, virials)
+        return forces, virials.sum(axis=0) * self.cutoff  # the pairs' d in nm
 
 
 def mixed_precision_python_force(fluid: Fluid, kernel: PolynomialKernel, cutoff: float, cw: float = 1.0, threads: int | None = None) -> openmm.PythonForce:
