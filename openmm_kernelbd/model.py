@@ -280,7 +280,7 @@ class KernelBDModel:
         built by ``backend`` (a name in ``forces.BACKENDS``: 'customgb', the
         CustomGBForce, every platform; 'numba', compiled CPU kernels in an
         ``openmm.PythonForce`` on ``threads`` numba threads, None: numba's
-        default; 'numba-mixed', the same in mixed precision, docs/precision.md),
+        default; 'numba-mixed', the same in mixed precision for Lucy's kernel, docs/precision.md),
         and the forces of every term (``terms.Term.forces``): the
         model's (``model.terms``) and, with ``chain_length`` Nb > 1, the
         entropic springs (``chains.ChainSprings``) that join the particles into
