@@ -205,6 +205,7 @@ def _candidates(cx, nx, slot_start):
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
 def _horner(coefficients, r):
+    """Horner's scheme, for the float32 trials in benchmarks/ (the package's loops spell theirs out)."""
     value = coefficients[-1]
     for k in range(len(coefficients) - 2, -1, -1):
         value = value * r + coefficients[k]
