@@ -30,13 +30,20 @@ stays a trial (docs/benchmarks/mixed_pass/README.md).
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numba
 import numpy as np
 
 from openmm_kernelbd.forces.cell_pass import PAIR_FASTMATH, sum_chunks, sort_into_cells, unsort_forces
 from openmm_kernelbd.forces.numba_eos import KernelDensityComputation
-# The package's pair loop, copy and slot sum, which this layout shares with it.
-from openmm_kernelbd.forces.numba_mixed import _force_pairs, _horner, _slot_forces
+# The package's pair loop and slot sum, which this layout shares with it.
+from openmm_kernelbd.forces.numba_mixed import _force_pairs, _slot_forces
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+# The inlined Horner of the double-precision trial this one is the float32 form of.
+from bench_simd_pass import _horner  # noqa: E402
 
 jit = numba.njit(fastmath=PAIR_FASTMATH)
 

@@ -204,15 +204,6 @@ def _candidates(cx, nx, slot_start):
 
 
 @jit(inline="always", fastmath=PAIR_FASTMATH)
-def _horner(coefficients, r):
-    """Horner's scheme, for the float32 trials in benchmarks/ (the package's loops spell theirs out)."""
-    value = coefficients[-1]
-    for k in range(len(coefficients) - 2, -1, -1):
-        value = value * r + coefficients[k]
-    return value
-
-
-@jit(inline="always", fastmath=PAIR_FASTMATH)
 def _density_pairs(xi, yi, zi, ki, px, py, pz, pk, pw, out):
     """p summed over one particle's candidates (returned) and added to each; q into ``out``.
 
@@ -384,7 +375,8 @@ def _force_chunk(c, xs, lx, inverse_rc, force_scale, nx, cell_start, table, chun
             hi, whi = lo + k, wlo + wk
             qx, qy, qz, qf, bx, by, bz = gx[lo:hi], gy[lo:hi], gz[lo:hi], gf[lo:hi], ax[lo:hi], ay[lo:hi], az[lo:hi]
             rx, ry, rz, rf, cx_, cy_, cz_ = gx[wlo:whi], gy[wlo:whi], gz[wlo:whi], gf[wlo:whi], ax[wlo:whi], ay[wlo:whi], az[wlo:whi]
-            shift = -side * lx  # nm; in the virial's units of rc below
+            shift = -side * lx  # nm
+            reduced_shift = shift * inverse_rc  # in units of rc, as the slots' coordinates and the virial sums
             for p in range(cell_start[cell + 1] - cell_start[cell]):
                 s = own + p
                 fx, fy, fz = _force_pairs(gx[s], gy[s], gz[s], gf[s], qx, qy, qz, qf, cg[count : count + k], bx, by, bz)
@@ -395,9 +387,9 @@ def _force_chunk(c, xs, lx, inverse_rc, force_scale, nx, cell_start, table, chun
                     count += wk
                     fx, fy, fz = fx + hx, fy + hy, fz + hz
                     # these pairs' d is (u_i + shift) - u_j: the slots' sum below misses shift (x) F
-                    wxx += shift * inverse_rc * np.float64(hx)
-                    wxy += shift * inverse_rc * np.float64(hy)
-                    wxz += shift * inverse_rc * np.float64(hz)
+                    wxx += reduced_shift * np.float64(hx)
+                    wxy += reduced_shift * np.float64(hy)
+                    wxz += reduced_shift * np.float64(hz)
                 ax[s] += fx
                 ay[s] += fy
                 az[s] += fz
